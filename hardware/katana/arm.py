@@ -1,0 +1,423 @@
+"""The Katana arm over its serial link: identify, calibrate, motors on/off, read encoders
+and joints, move (joint targets, trajectories, gripper) and wait, crash detection and
+recovery, stop.
+
+Every target is range-checked against the arm model (joint limits in rad, encoder limits
+in ticks, speed limit) before anything is sent. Joint angles are ROS-convention radians
+(`model`); encoders are ticks; times are seconds.
+
+Threading: each exchange holds the transport lock; command sequences (several frames that
+belong together, e.g. the five targets of a move) also hold the arm's command lock, so a
+concurrent state read may fall between two commands but never inside a frame. `stop()`
+may be called from any thread: it aborts a wait in progress (`MoveAborted`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import protocol as p
+from . import trajectory
+from .errors import (
+    CommandRefused,
+    FirmwareError,
+    MotorCrashed,
+    MoveAborted,
+    MoveTimeout,
+    NotCalibrated,
+)
+from .model import GRIPPER, NUM_JOINTS, NUM_MOTORS, ArmModel, default_model
+from .transport import READ_TIMEOUT, Transport
+
+log = logging.getLogger(__name__)
+
+CALIBRATION_SEARCH = 32000  # ticks: a target beyond every mechanical stop
+ALL_MOTORS = tuple(range(1, NUM_MOTORS + 1))
+ARM_MOTORS = tuple(range(1, NUM_JOINTS + 1))
+
+
+@dataclass(frozen=True)
+class ArmInfo:
+    firmware: str
+    identification: str
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """One reading: encoders (6, ticks), joints (5, ROS rad), status flags (6, or None
+    when not read), gripper opening fraction (0 closed … 1 open), monotonic stamp (s)."""
+
+    encoders: tuple[int, ...]
+    joints: NDArray[np.float64]
+    flags: tuple[int, ...] | None
+    gripper: float
+    stamp: float = field(default_factory=time.monotonic)
+
+    @property
+    def crashed(self) -> tuple[int, ...]:
+        """1-based motors reporting a crash (msf 40)."""
+        return tuple(i + 1 for i, f in enumerate(self.flags or ()) if f == p.MSF_CRASHED)
+
+    @property
+    def moving(self) -> bool:
+        return any(f in p.MOVING_FLAGS for f in self.flags or ())
+
+
+Reader = Callable[[], ArmState]
+
+
+class Katana:
+    """Driver of one Katana arm on a `Transport`."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        model: ArmModel | None = None,
+        poll_interval: float = 0.05,
+        calibration_poll: float = 1.0,
+    ) -> None:
+        self.transport = transport
+        self.model = model or default_model()
+        self.poll_interval = poll_interval
+        self.calibration_poll = calibration_poll
+        self._command_lock = threading.RLock()
+        self._stop = threading.Event()
+
+    @classmethod
+    def open(
+        cls, url: str, model: ArmModel | None = None, timeout: float = READ_TIMEOUT, **kw: float
+    ) -> Katana:
+        """Open the serial URL (`serial_for_url`) and return a driver on it."""
+        return cls(Transport.open(url, timeout=timeout), model, **kw)
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def __enter__(self) -> Katana:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- reading ---------------------------------------------------------------------
+
+    def info(self) -> ArmInfo:
+        """Firmware version (`B`) and identification string (`Y`)."""
+        fw = self.transport.exchange(p.get_firmware())
+        ident = self.transport.exchange(p.identify())
+        return ArmInfo(str(fw), ident.text)
+
+    def ping(self) -> None:
+        self.transport.exchange(p.ping())
+
+    def read_encoders(self) -> tuple[int, ...]:
+        """All six encoder positions (ticks)."""
+        return tuple(self.transport.exchange(p.positions()))
+
+    def read_flags(self) -> tuple[int, ...]:
+        """All six motor status flags."""
+        return tuple(self.transport.exchange(p.flags()))
+
+    def read_joints(self) -> NDArray[np.float64]:
+        """The five arm joints (ROS rad)."""
+        return self.model.joints_from_encoders(self.read_encoders())
+
+    def read_state(self, with_flags: bool = True) -> ArmState:
+        """Encoders first, then (optionally) the flags."""
+        enc = self.read_encoders()
+        flags = self.read_flags() if with_flags else None
+        return self._state(enc, flags)
+
+    def _state(self, enc: Sequence[int], flags: Sequence[int] | None) -> ArmState:
+        return ArmState(
+            tuple(enc),
+            self.model.joints_from_encoders(enc),
+            None if flags is None else tuple(flags),
+            self.model.gripper.open_fraction(enc[GRIPPER - 1]),
+        )
+
+    def motor_state(self, sid: int) -> p.MotorState:
+        return self.transport.exchange(p.motor_state(sid))
+
+    # ---- motors on/off, calibration --------------------------------------------------
+
+    def motors_on(self) -> None:
+        """Freeze every motor where it is (`C, SID, 8, current position`)."""
+        with self._command_lock:
+            enc = self.read_encoders()
+            for sid in ALL_MOTORS:
+                self._set(sid, p.MOTOR_FREEZE, enc[sid - 1], what="motors on")
+
+    def motors_off(self) -> None:
+        """Switch every motor off (`C, SID, 0, position`): the arm goes limp."""
+        with self._command_lock:
+            enc = self.read_encoders()
+            for sid in ALL_MOTORS:
+                self._set(sid, p.MOTOR_OFF, enc[sid - 1], what="motors off")
+
+    def calibrate(self, timeout: float = 120.0) -> None:
+        """Calibrate in the model's style ("400": all motors at once; "300": motor by
+        motor), then leave the motors holding."""
+        self._stop.clear()
+        deadline = time.monotonic() + timeout
+        with self._command_lock:
+            if self.model.calibration == "400":
+                self._set(0, p.MOTOR_CALIBRATE, CALIBRATION_SEARCH, what="calibrate")
+                self._wait_motor(
+                    1,
+                    deadline,
+                    lambda s: s.msf != p.MSF_CALIBRATING,
+                    self.calibration_poll,
+                    "calibration",
+                )
+                crashed = [i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED]
+                if crashed:
+                    raise MotorCrashed(crashed)
+            else:
+                for sid in self.model.calibration_order:
+                    self._calibrate_motor(sid, deadline)
+
+    def _calibrate_motor(self, sid: int, deadline: float) -> None:
+        motor = self.model.motors[sid - 1]
+        toward = CALIBRATION_SEARCH if motor.encoder_offset > 0 else -CALIBRATION_SEARCH
+        self._set(sid, p.MOTOR_CALIBRATE, toward, what=f"calibration search of motor {sid}")
+        self._wait_motor(
+            sid,
+            deadline,
+            lambda s: s.msf != p.MSF_CALIBRATING and s.velocity == 0,
+            self.poll_interval,
+            f"calibration of motor {sid}",
+        )
+        self._set(
+            sid,
+            p.MOTOR_FREEZE,
+            motor.encoder_offset,
+            actual=True,
+            what=f"set actual position of motor {sid}",
+        )
+        self._set(sid, p.MOTOR_ON, motor.calibration_park, what=f"park motor {sid}")
+        self.wait_for({sid: motor.calibration_park}, deadline - time.monotonic())
+
+    def _wait_motor(
+        self,
+        sid: int,
+        deadline: float,
+        done: Callable[[p.MotorState], bool],
+        poll: float,
+        what: str,
+    ) -> None:
+        while True:
+            state = self.motor_state(sid)
+            if state.msf == p.MSF_CRASHED:
+                raise MotorCrashed([sid])
+            if done(state):
+                return
+            if time.monotonic() + poll > deadline:
+                raise MoveTimeout(f"{what} did not finish in time (motor {sid} msf {state.msf})")
+            if self._stop.wait(poll):
+                raise MoveAborted(f"{what} stopped")
+
+    # ---- motion ----------------------------------------------------------------------
+
+    def move_joints(
+        self,
+        q: ArrayLike,
+        wait: bool = True,
+        timeout: float | None = None,
+        reader: Reader | None = None,
+    ) -> dict[int, int]:
+        """Move the five arm joints to `q` (ROS rad); with `wait`, until every motor is
+        within the model's tolerance of its target. Returns the encoder targets."""
+        targets = dict(zip(ARM_MOTORS, self.model.encoders_from_joints(q), strict=True))
+        return self._move(targets, wait, timeout, reader)
+
+    def move_encoders(
+        self,
+        targets: dict[int, int],
+        wait: bool = True,
+        timeout: float | None = None,
+        reader: Reader | None = None,
+    ) -> dict[int, int]:
+        """Move motors (1-based SID → target ticks), range-checked against the encoder
+        limits before anything is sent."""
+        for sid, enc in targets.items():
+            if not 1 <= sid <= NUM_MOTORS:
+                raise ValueError(f"motor SID {sid} outside 1…{NUM_MOTORS}")
+            self.model.check_encoder(sid, int(enc))
+        return self._move({s: int(e) for s, e in targets.items()}, wait, timeout, reader)
+
+    def gripper(
+        self,
+        close: bool,
+        wait: bool = True,
+        timeout: float | None = None,
+        reader: Reader | None = None,
+    ) -> dict[int, int]:
+        """Open or close the gripper (motor 6 to its open / closed encoder value)."""
+        g = self.model.gripper
+        return self.move_encoders(
+            {GRIPPER: g.closed_encoder if close else g.open_encoder}, wait, timeout, reader
+        )
+
+    def _move(
+        self, targets: dict[int, int], wait: bool, timeout: float | None, reader: Reader | None
+    ) -> dict[int, int]:
+        with self._command_lock:
+            self._stop.clear()
+            start = self.read_encoders()
+            for sid, enc in targets.items():
+                self._set(sid, p.MOTOR_ON, enc, what="move", motion=True)
+        if wait:
+            if timeout is None:
+                ticks = max(abs(e - start[s - 1]) for s, e in targets.items())
+                timeout = 2.0 * ticks / (self.model.velocity_limit * 100.0) + 2.0
+            self.wait_for(targets, timeout, reader)
+        return targets
+
+    def follow_trajectory(
+        self,
+        times: ArrayLike,
+        points: ArrayLike,
+        velocities: ArrayLike | None = None,
+        wait: bool = True,
+        timeout: float | None = None,
+        reader: Reader | None = None,
+    ) -> trajectory.SegmentPlan:
+        """Follow waypoints `points` (K, 5, ROS rad) at `times` (K,, s from now) as cubic
+        segments: `H` segments for all motors (Katana 400/450) or, with the model's
+        trajectory style "G" (Katana 300), per-motor `G` segments started segment by
+        segment and checked by position."""
+        start = self.read_encoders()
+        plan = trajectory.plan(self.model, start, times, points, velocities)
+        if timeout is None:
+            timeout = 1.5 * plan.total_time + 2.0
+        deadline = time.monotonic() + timeout
+        final = dict(zip(ARM_MOTORS, plan.final_targets(), strict=True))
+        with self._command_lock:
+            self._stop.clear()
+            if self.model.trajectory == "H":
+                for k, segs in enumerate(plan.segments):
+                    more = p.MORE_LAST if k == len(plan.segments) - 1 else p.MORE_HOLD
+                    hold = trajectory.hold_segment(start[GRIPPER - 1], segs[0].duration)
+                    self._exchange_ack(
+                        p.trajectory_segment(
+                            (*segs, hold), more, p.EXACT_HOLD | p.EXACT_NO_GRIPPER
+                        ),
+                        "trajectory segment",
+                        motion=True,
+                    )
+        if self.model.trajectory == "H":
+            if wait:
+                self.wait_for(final, deadline - time.monotonic(), reader)
+            return plan
+        for segs in plan.segments:
+            with self._command_lock:
+                for sid, seg in zip(ARM_MOTORS, segs, strict=True):
+                    self._exchange_ack(p.poly_segment(sid, seg), "G segment", motion=True)
+                self._exchange_ack(
+                    p.start_segments(p.MORE_LAST, p.EXACT_HOLD), "start segments", motion=True
+                )
+            if not wait:
+                break
+            self.wait_for(
+                dict(zip(ARM_MOTORS, (s.target for s in segs), strict=True)),
+                deadline - time.monotonic(),
+                reader,
+                use_flags=False,
+            )
+        return plan
+
+    def wait_for(
+        self,
+        targets: dict[int, int],
+        timeout: float,
+        reader: Reader | None = None,
+        use_flags: bool = True,
+    ) -> ArmState:
+        """Wait until every motor in `targets` is within the model's tolerance (ticks)
+        and (with `use_flags`) no motor is moving. `reader` supplies states (default: read
+        the arm every `poll_interval`). Raises MotorCrashed, MoveAborted (stop()), or
+        MoveTimeout (after stopping the arm)."""
+        deadline = time.monotonic() + max(timeout, 0.0)
+        tol = self.model.move_tolerance
+        while True:
+            state = reader() if reader is not None else self.read_state()
+            if state.crashed:
+                raise MotorCrashed(state.crashed)
+            near = all(abs(state.encoders[s - 1] - e) <= tol for s, e in targets.items())
+            flags = state.flags or ()
+            idle = not use_flags or (bool(flags) and not state.moving)
+            if near and idle:
+                return state
+            if self._stop.is_set():
+                raise MoveAborted("move stopped before reaching its target")
+            if time.monotonic() > deadline:
+                self.stop()
+                raise MoveTimeout(
+                    f"move not finished after {timeout:.1f} s (encoders {state.encoders}, "
+                    f"targets {targets}); the arm was stopped"
+                )
+            if reader is None and self._stop.wait(self.poll_interval):
+                raise MoveAborted("move stopped before reaching its target")
+
+    def stop(self) -> None:
+        """Stop now: abort any wait and freeze every motor at its current position."""
+        self._stop.set()
+        with self._command_lock:
+            enc = self.read_encoders()
+            flags = self.read_flags()
+            for sid in ALL_MOTORS:
+                if flags[sid - 1] != p.MSF_CRASHED:
+                    self._set(sid, p.MOTOR_FREEZE, enc[sid - 1], what="stop")
+
+    def recover(self) -> tuple[int, ...]:
+        """Unblock crashed motors (KNI: `D` then `C, SID, 8, position` per motor).
+        Returns the motors that were crashed."""
+        with self._command_lock:
+            crashed = tuple(i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED)
+            for sid in crashed:
+                state = self.motor_state(sid)
+                self._set(sid, p.MOTOR_FREEZE, state.position, what=f"unblock motor {sid}")
+            return crashed
+
+    # ---- helpers ---------------------------------------------------------------------
+
+    def _set(
+        self,
+        sid: int,
+        flag: int,
+        position: int,
+        actual: bool = False,
+        what: str = "",
+        motion: bool = False,
+    ) -> None:
+        self._exchange_ack(p.set_motor(sid, flag, position, actual), what, motion)
+
+    def _exchange_ack(self, request: p.Request[p.Ack], what: str, motion: bool = False) -> None:
+        try:
+            ack = self.transport.exchange(request)
+        except FirmwareError as e:
+            if motion:
+                raise self._refusal(what, f"firmware error {e.code}: {e.text}") from e
+            raise
+        if not ack.ok:
+            raise (
+                self._refusal(what, "ok = 0")
+                if motion
+                else CommandRefused(f"the arm refused {what or 'the command'} (ok = 0)")
+            )
+
+    def _refusal(self, what: str, detail: str) -> Exception:
+        """Why a motion command was refused: a crash, else (targets being range-checked
+        before sending) the arm is not calibrated."""
+        crashed = [i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED]
+        if crashed:
+            return MotorCrashed(crashed)
+        return NotCalibrated(f"the arm refused {what} ({detail}): not calibrated, run calibrate")
