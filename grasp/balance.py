@@ -1,0 +1,49 @@
+"""F2, the gravity-balance term (METHOD.md §3, paper eqs. 3–4).
+
+The grasp axis is the line through the grasp origin along x; since the origin lies on the
+line through P1 along x, the axis, and so F2, depend on P1 alone, not on the rotation.
+Each solid voxel i at r_i exerts the torque τ_i = ((r_i − P1) × ĝ) · x about the axis (unit
+mass, unit gravity); m(u) and m(v) sum |τ| on either side of the vertical plane through the
+axis, so m(u) − m(v) = Σ τ and m(u) + m(v) = Σ |τ|:
+
+    M = K · |Σ τ| / Σ |τ|;  F2 = 1 if M ≤ M0, exp(M) if M > M0, ∞ if one side is empty.
+
+An axis within the tolerance of gravity feels (almost) no torque: M = 0, F2 = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from grasp.config import PlannerConfig
+
+Array = NDArray[np.float64]
+
+
+def gravity_balance(
+    p1: Array, x: Array, solid: Array, gravity: Array, config: PlannerConfig,
+    chunk_elements: int = 1 << 21,
+) -> tuple[Array, Array]:
+    """(M, F2) for grasp axes through ``p1`` along ``x`` (both P×3) over ``solid`` (S×3)."""
+    lever = np.cross(gravity, x)  # τ_i = (r_i − P1) · (ĝ × x)
+    vertical = np.linalg.norm(lever, axis=1) < np.sin(config.axis_gravity_tolerance)
+    net = np.empty(len(p1))
+    total = np.empty(len(p1))
+    positive = np.empty(len(p1))
+    step = max(1, chunk_elements // max(1, len(solid)))
+    for lo in range(0, len(p1), step):
+        sl = slice(lo, lo + step)
+        tau = solid @ lever[sl].T - np.einsum("pk,pk->p", p1[sl], lever[sl])[None, :]
+        net[sl] = tau.sum(axis=0)
+        total[sl] = np.abs(tau).sum(axis=0)
+        positive[sl] = np.clip(tau, 0.0, None).sum(axis=0)
+    negative = total - positive
+    tiny = 1e-12 * np.maximum(total, 1e-300)
+    one_sided = (positive <= tiny) | (negative <= tiny)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        moment = config.moment_gain * np.abs(net) / total
+    moment = np.where(vertical, 0.0, moment)
+    f2 = np.where(moment <= config.moment_threshold, 1.0, np.exp(moment))
+    f2 = np.where(one_sided & ~vertical, np.inf, f2)
+    return moment, f2

@@ -1,0 +1,133 @@
+"""F1, the contact-area term (METHOD.md §3, paper eq. 2), vectorised over candidates.
+
+In the candidate frame with origin P1 (voxel centres as points, d = (c − P1)·x):
+the *footprint* is the voxels whose (y, z) lies within the pad rectangle; a footprint voxel
+with d < −δ protrudes past finger 1 (rejected); finger 2 stops at d2 = max d over the
+footprint, the grasp width; the contacts are S = |{d ≤ δ}| + |{d ≥ d2 − δ}| over the
+footprint; F1 = ∞ when d2 ≤ 2δ, d2 > the max opening, or finger 2's contacts do not face
+finger 1 (their mean normal beyond the opposition angle of +x); else F1 = 1 when S ≥ S0 and
+exp(S0 / S) below.
+
+The work is organised as a table of (P1, voxel) *pairs* whose in-plane distance could put
+the voxel in the pad rectangle at some rotation; each rotation then is one broadcast over
+that table and each per-candidate quantity one ``reduceat`` over its rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from grasp.config import PlannerConfig
+
+Array = NDArray[np.float64]
+_EPS = 1e-9
+
+
+class Reject(IntEnum):
+    """Why a candidate failed; the planner counts these to explain an empty result."""
+
+    NONE = 0
+    FINGER1_COLLIDES = 1
+    NO_FAR_SIDE = 2
+    TOO_WIDE = 3
+    NOT_OPPOSED = 4
+    UNBALANCED = 5
+    HAND_COLLIDES = 6
+    UNREACHABLE = 7
+
+
+@dataclass(frozen=True, eq=False)
+class PairTable:
+    """(P1, voxel) pairs grouped by P1; offsets in P1's reference frame (m)."""
+
+    group_start: NDArray[np.int64]  # first row of each group
+    group: NDArray[np.int64]  # group of each row
+    voxel: NDArray[np.int64]  # surface voxel of each row
+    a: Array  # offset along z0
+    b: Array  # offset along y0
+    d: Array  # offset along x (depth between the pads)
+
+
+def pair_table(
+    centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array, radius: float,
+    chunk_elements: int = 1 << 21,
+) -> PairTable:
+    """The pairs within in-plane ``radius`` of each P1 (P1 itself included)."""
+    rows: list[tuple[NDArray[np.int64], ...]] = []
+    step = max(1, chunk_elements // max(1, len(centres)))
+    r2 = radius * radius + _EPS
+    centres_t = np.ascontiguousarray(centres.T)
+    for lo in range(0, len(p1), step):
+        sl = slice(lo, lo + step)
+        own = centres[p1[sl]]
+        # (c_v − c_p)·e_p for each axis e: one matrix product and a per-row offset.
+        a = z0[sl] @ centres_t - np.einsum("pk,pk->p", own, z0[sl])[:, None]
+        b = y0[sl] @ centres_t - np.einsum("pk,pk->p", own, y0[sl])[:, None]
+        g, v = np.nonzero(a * a + b * b <= r2)
+        d = x[sl] @ centres_t - np.einsum("pk,pk->p", own, x[sl])[:, None]
+        rows.append((g + lo, v, a[g, v], b[g, v], d[g, v]))
+    group, voxel = (np.concatenate([r[i] for r in rows]) for i in range(2))
+    a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(2, 5))
+    start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    return PairTable(start, group, voxel, a, b, d)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactResult:
+    """F1 and its by-products for candidates laid out as (rotation, group) arrays."""
+
+    f1: Array
+    width: Array
+    contacts: NDArray[np.int64]
+    reject: NDArray[np.int8]
+
+
+def evaluate_contacts(
+    pairs: PairTable,
+    normals: Array,
+    x: Array,
+    cos: Array,
+    sin: Array,
+    config: PlannerConfig,
+) -> ContactResult:
+    """F1 for every rotation (rows of ``cos``/``sin``) of every group.
+
+    ``cos``/``sin`` are R×1 (the same angles for every group) or 1×E (one angle per row,
+    shared within a group: one candidate per group). ``x`` holds each group's closing axis.
+    """
+    hand, delta = config.hand, config.contact_threshold
+    a, b, d = pairs.a[None, :], pairs.b[None, :], pairs.d[None, :]
+    y = b * cos - a * sin
+    z = a * cos + b * sin
+    foot = (np.abs(y) <= 0.5 * hand.pad_width + _EPS) & (np.abs(z) <= 0.5 * hand.pad_length + _EPS)
+    start = pairs.group_start
+
+    behind = np.logical_or.reduceat(foot & (d < -delta), start, axis=1)
+    d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
+    d2_row = d2[:, pairs.group]
+    near1 = foot & (d <= delta)
+    far = foot & (d >= d2_row - delta)
+    contacts = np.add.reduceat(near1.astype(np.int32) + far, start, axis=1)
+
+    n = normals[pairs.voxel]
+    far_f = far.astype(np.float64)
+    sums = np.stack([np.add.reduceat(far_f * n[:, k], start, axis=1) for k in range(3)], -1)
+    length = np.linalg.norm(sums, axis=-1)
+    facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
+
+    reject = np.zeros(d2.shape, dtype=np.int8)
+    reject[~facing] = Reject.NOT_OPPOSED
+    reject[d2 > hand.max_opening + _EPS] = Reject.TOO_WIDE
+    reject[d2 <= 2 * delta] = Reject.NO_FAR_SIDE
+    reject[behind] = Reject.FINGER1_COLLIDES
+
+    s0 = config.s0
+    ok = reject == Reject.NONE
+    f1 = np.full(d2.shape, np.inf)
+    safe = np.maximum(contacts, 1)
+    f1[ok] = np.where(contacts[ok] >= s0, 1.0, np.exp(s0 / safe[ok]))
+    return ContactResult(f1, np.where(ok, d2, np.nan), contacts.astype(np.int64), reject)

@@ -1,0 +1,64 @@
+"""Thinning the reconstructed shell to one layer (METHOD.md §2.1).
+
+Multi-view reconstruction gives a surface about 10 mm thick. The paper replaces the points
+inside a thin cylinder along each point's normal by their median, greedily. This is the
+vectorised equivalent that §2.1 allows: points are grouped by the coordinate axis closest to
+their normal (six directions); within a direction, by the square cell (edge
+``diameter``) that they project to in the plane across it; and within a cell, into
+segments along the axis wherever consecutive points are more than ``half_length`` apart
+(so that two walls facing the same way, such as the near and far side of a mug, stay
+apart). Each group becomes one oriented point: the median along the axis, the mean across
+it, and the normalised mean normal. One sort, no Python loop over points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def thin_shell(
+    points: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    diameter: float,
+    half_length: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One oriented point per (direction, cell, segment) group; positions in metres.
+
+    ``normals`` must be unit vectors. Groups whose normals cancel out (a mean of almost
+    zero length: no consistent orientation) are dropped.
+    """
+    axis = np.argmax(np.abs(normals), axis=1)
+    sign = np.take_along_axis(normals, axis[:, None], axis=1)[:, 0] < 0
+    direction = axis * 2 + sign  # 0..5
+    # The two coordinates across the axis, and the one along it.
+    across_a = np.where(axis == 0, 1, 0)
+    across_b = np.where(axis == 2, 1, 2)
+    rows = np.arange(len(points))
+    cell_a = np.floor(points[rows, across_a] / diameter).astype(np.int64)
+    cell_b = np.floor(points[rows, across_b] / diameter).astype(np.int64)
+    along = points[rows, axis]
+
+    order = np.lexsort((along, cell_b, cell_a, direction))
+    d, ca, cb, al = direction[order], cell_a[order], cell_b[order], along[order]
+    new_cell = np.ones(len(order), dtype=bool)
+    new_cell[1:] = (d[1:] != d[:-1]) | (ca[1:] != ca[:-1]) | (cb[1:] != cb[:-1])
+    new_group = new_cell.copy()
+    new_group[1:] |= (al[1:] - al[:-1]) > half_length
+    starts = np.flatnonzero(new_group)
+    counts = np.diff(np.append(starts, len(order)))
+
+    lo = starts + (counts - 1) // 2
+    hi = starts + counts // 2
+    median_along = 0.5 * (al[lo] + al[hi])
+
+    p_sorted = points[order]
+    n_sorted = normals[order]
+    mean_pos = np.add.reduceat(p_sorted, starts, axis=0) / counts[:, None]
+    normal_sum = np.add.reduceat(n_sorted, starts, axis=0)
+    group_axis = axis[order][starts]
+    mean_pos[np.arange(len(starts)), group_axis] = median_along
+
+    length = np.linalg.norm(normal_sum, axis=1)
+    keep = length > 1e-6 * counts
+    return mean_pos[keep], normal_sum[keep] / length[keep, None]
