@@ -8,7 +8,10 @@ their normal (six directions); within a direction, by the square cell (edge
 segments along the axis wherever consecutive points are more than ``half_length`` apart
 (so that two walls facing the same way, such as the near and far side of a mug, stay
 apart). Each group becomes one oriented point: the median along the axis, the mean across
-it, and the normalised mean normal. One sort, no Python loop over points.
+it, and the normalised mean normal. A group with far fewer points than is typical (under a
+quarter of the median, or a single point) is a fragment pushed off an edge by noise and is
+dropped: its median would be a stray voxel outside the surface. One sort, no Python loop
+over points.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ def thin_shell(
     """One oriented point per (direction, cell, segment) group; positions in metres.
 
     ``normals`` must be unit vectors. Groups whose normals cancel out (a mean of almost
-    zero length: no consistent orientation) are dropped.
+    zero length: no consistent orientation) and sparse fragments are dropped.
     """
     axis = np.argmax(np.abs(normals), axis=1)
     sign = np.take_along_axis(normals, axis[:, None], axis=1)[:, 0] < 0
@@ -60,5 +63,6 @@ def thin_shell(
     mean_pos[np.arange(len(starts)), group_axis] = median_along
 
     length = np.linalg.norm(normal_sum, axis=1)
-    keep = length > 1e-6 * counts
+    support = max(2.0, 0.25 * float(np.median(counts)))
+    keep = (length > 1e-6 * counts) & (counts >= support)
     return mean_pos[keep], normal_sum[keep] / length[keep, None]
