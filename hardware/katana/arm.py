@@ -133,9 +133,10 @@ class Katana:
         """Encoders first, then (optionally) the flags."""
         enc = self.read_encoders()
         flags = self.read_flags() if with_flags else None
-        return self._state(enc, flags)
+        return self.make_state(enc, flags)
 
-    def _state(self, enc: Sequence[int], flags: Sequence[int] | None) -> ArmState:
+    def make_state(self, enc: Sequence[int], flags: Sequence[int] | None) -> ArmState:
+        """An ArmState from raw encoder values and (optionally) flags."""
         return ArmState(
             tuple(enc),
             self.model.joints_from_encoders(enc),

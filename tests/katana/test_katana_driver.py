@@ -38,9 +38,9 @@ def assert_reached(joints: np.ndarray, target) -> None:
 def settle(arm):
     """The state once no motor moves (a freeze at the position read a moment earlier
     makes the arm go back those few ticks)."""
-    while (state := arm.read_state()).moving:
+    while arm.read_state().moving:
         pass
-    return state
+    return arm.read_state()  # the encoders read before the flags in that last state
 
 
 def test_info_and_read_match_the_emulator(emulated_arm) -> None:

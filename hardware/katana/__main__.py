@@ -1,0 +1,141 @@
+"""Command line of the Katana driver (INTERFACES.md):
+
+    python -m hardware.katana --port URL [--json] info | calibrate | read |
+        move J1 J2 J3 J4 J5 | gripper open|close | off
+
+URL: anything `serial.serial_for_url` opens (/dev/ttyUSB0, a pty, socket://host:port,
+loop://). Joint angles in ROS-convention radians. Exit 0 on success; 1 on a device error
+(timeout, CRC, crash, refusal: one line on stderr); 2 on bad arguments, including a
+joint target outside the arm model's limits (checked before the port is opened).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import serial
+
+from .arm import ArmState, Katana
+from .errors import KatanaError, TargetOutOfRange
+from .model import ArmModel, load_model
+
+EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--json", action="store_true", default=argparse.SUPPRESS, help="machine output on stdout"
+    )
+    ap = argparse.ArgumentParser(
+        prog="python -m hardware.katana",
+        parents=[common],
+        description="Drive a Katana arm over its serial link.",
+    )
+    ap.add_argument("--port", required=True, help="serial URL (device, pty, socket://, loop://)")
+    ap.add_argument("--model", help="arm model TOML (default: the packaged 6M180)")
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="how long a move, calibration or gripper action may take",
+    )
+    ap.add_argument(
+        "--read-timeout",
+        type=float,
+        default=0.3,
+        metavar="S",
+        help="reply timeout per serial exchange (default 0.3 s, as KNI)",
+    )
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("info", parents=[common], help="firmware version and identification")
+    sub.add_parser("calibrate", parents=[common], help="calibrate (the model's style)")
+    sub.add_parser("read", parents=[common], help="encoders, joint angles and flags")
+    mv = sub.add_parser("move", parents=[common], help="move to joint angles (rad) and wait")
+    mv.add_argument("joints", nargs=5, type=float, metavar="J")
+    gr = sub.add_parser("gripper", parents=[common], help="open or close the gripper")
+    gr.add_argument("action", choices=("open", "close"))
+    sub.add_parser("off", parents=[common], help="switch the motors off")
+    return ap
+
+
+def _state_dict(state: ArmState) -> dict[str, Any]:
+    return {
+        "encoders": list(state.encoders),
+        "joints": [float(v) for v in state.joints],
+        "flags": list(state.flags or ()),
+        "gripper": state.gripper,
+    }
+
+
+def _run(arm: Katana, args: argparse.Namespace) -> dict[str, Any]:
+    cmd = args.command
+    if cmd == "info":
+        info = arm.info()
+        return {"firmware": info.firmware, "identification": info.identification}
+    if cmd == "calibrate":
+        arm.calibrate(**({"timeout": args.timeout} if args.timeout else {}))
+        return _state_dict(arm.read_state())
+    if cmd == "read":
+        return _state_dict(arm.read_state())
+    if cmd == "move":
+        targets = arm.move_joints(args.joints, timeout=args.timeout)
+        return {"targets": list(targets.values()), **_state_dict(arm.read_state())}
+    if cmd == "gripper":
+        arm.gripper(close=args.action == "close", timeout=args.timeout)
+        return _state_dict(arm.read_state())
+    arm.motors_off()
+    return _state_dict(arm.read_state())
+
+
+def _print(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result))
+        return
+    for key, value in result.items():
+        if key == "joints":
+            value = " ".join(f"{v:+.4f}" for v in value) + " rad"
+        elif isinstance(value, list):
+            value = " ".join(str(v) for v in value)
+        print(f"{key}: {value}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    as_json = getattr(args, "json", False)
+    try:
+        model: ArmModel = load_model(args.model)
+    except (OSError, KeyError, ValueError) as e:
+        ap.error(f"cannot load the arm model {args.model}: {e}")
+    if args.command == "move":
+        try:
+            model.encoders_from_joints(args.joints)  # range check before anything is sent
+        except TargetOutOfRange as e:
+            print(f"katana: target out of range: {e}", file=sys.stderr)
+            return EXIT_USAGE
+    try:
+        with Katana.open(args.port, model=model, timeout=args.read_timeout) as arm:
+            result = _run(arm, args)
+    except TargetOutOfRange as e:
+        print(f"katana: target out of range: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KatanaError as e:
+        print(f"katana: {type(e).__name__}: {e}", file=sys.stderr)
+        if as_json:
+            print(json.dumps({"error": type(e).__name__, "message": str(e)}))
+        return EXIT_DEVICE
+    except (serial.SerialException, OSError) as e:
+        print(f"katana: cannot use port {args.port}: {e}", file=sys.stderr)
+        return EXIT_DEVICE
+    _print(result, as_json)
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
