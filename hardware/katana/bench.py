@@ -1,0 +1,168 @@
+"""Speed targets of the Katana stack (numbers, not tests):
+
+    python -m hardware.katana.bench [--json] [--reads N] [--poses N]
+
+- `encoder_read`: reading all encoders through the driver and an emulator process on a
+  pty: median round trip (target ≤ 5 ms).
+- `ik`: vectorised inverse kinematics of random reachable poses (target ≥ 200,000
+  poses/s), and forward kinematics for comparison.
+- `node_state`: the Zenoh node's state rate seen by a subscriber on loopback, idle and
+  during a long move (target ≥ 10 Hz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import kinematics
+from .arm import Katana
+from .model import default_model
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def bench_encoder_read(reads: int) -> dict[str, Any]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_stubs.katana", "--pty", "--calibrated"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        path = proc.stdout.readline().strip()  # type: ignore[union-attr]
+        with Katana.open(path) as arm:
+            for _ in range(20):
+                arm.read_encoders()
+            times = np.empty(reads)
+            for i in range(reads):
+                t0 = time.perf_counter()
+                arm.read_encoders()
+                times[i] = time.perf_counter() - t0
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    ms = times * 1e3
+    return {
+        "reads": reads,
+        "median_ms": float(np.median(ms)),
+        "p95_ms": float(np.percentile(ms, 95)),
+        "max_ms": float(ms.max()),
+        "target_median_ms": 5.0,
+        "met": bool(np.median(ms) <= 5.0),
+    }
+
+
+def bench_ik(n: int) -> dict[str, Any]:
+    model = default_model()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(model.lower, model.upper, size=(n, 5))
+    poses = kinematics.forward_batch(q)
+    best_ik = best_fk = np.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        sol, ok = kinematics.inverse_batch(poses)
+        best_ik = min(best_ik, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        kinematics.forward_batch(q)
+        best_fk = min(best_fk, time.perf_counter() - t0)
+    err = np.linalg.norm(kinematics.forward_batch(sol[ok])[:, :3, 3] - poses[ok][:, :3, 3], axis=1)
+    return {
+        "poses": n,
+        "solved_fraction": float(ok.mean()),
+        "max_position_error_m": float(err.max()),
+        "ik_poses_per_s": n / best_ik,
+        "fk_poses_per_s": n / best_fk,
+        "target_ik_poses_per_s": 200_000,
+        "met": bool(n / best_ik >= 200_000),
+    }
+
+
+def bench_node_state(seconds: float) -> dict[str, Any]:
+    import zenoh
+
+    from sim_stubs.katana import KatanaEmulator, PtyServer
+
+    from .keys import ArmKeys, session_config
+    from .node import ArmNode, NodeConfig
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    emu = KatanaEmulator(calibrated=True)
+    stamps: list[float] = []
+    with PtyServer(emu) as server, Katana.open(server.path) as arm:
+        a = zenoh.open(session_config(listen=[endpoint], multicast=False))
+        b = zenoh.open(session_config(connect=[endpoint], multicast=False))
+        node = ArmNode(arm, a, NodeConfig("bench", rate=20.0, heartbeat_timeout=0))
+        node.start()
+        sub = b.declare_subscriber(
+            ArmKeys("bench").state, lambda _: stamps.append(time.monotonic())
+        )
+        time.sleep(seconds)
+        idle = len(stamps) / seconds
+        stamps.clear()
+        mover = threading.Thread(
+            target=arm.move_joints, args=([2.5, 1.0, 0.0, 0.0, 0.0],), kwargs={"wait": False}
+        )
+        mover.start()
+        time.sleep(seconds)
+        moving = len(stamps) / seconds
+        gaps = np.diff(stamps) if len(stamps) > 1 else np.array([np.nan])
+        sub.undeclare()
+        node.close()
+        arm.stop()
+        b.close()
+        a.close()
+    return {
+        "configured_hz": 20.0,
+        "idle_hz": idle,
+        "moving_hz": moving,
+        "max_gap_moving_s": float(np.nanmax(gaps)),
+        "target_hz": 10.0,
+        "met": bool(min(idle, moving) >= 10.0),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m hardware.katana.bench", description=__doc__)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--reads", type=int, default=500)
+    ap.add_argument("--poses", type=int, default=100_000)
+    ap.add_argument("--seconds", type=float, default=2.0, help="per node-state measurement")
+    args = ap.parse_args(argv)
+    results = {}
+    for name, fn, arg in (
+        ("encoder_read", bench_encoder_read, args.reads),
+        ("ik", bench_ik, args.poses),
+        ("node_state", bench_node_state, args.seconds),
+    ):
+        print(f"bench: {name} …", file=sys.stderr, flush=True)
+        results[name] = fn(arg)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        for name, r in results.items():
+            print(
+                f"{name}: "
+                + ", ".join(
+                    f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
+                )
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
