@@ -104,18 +104,33 @@ def evaluate_contacts(
     y = b * cos - a * sin
     z = a * cos + b * sin
     foot = (np.abs(y) <= 0.5 * hand.pad_width + _EPS) & (np.abs(z) <= 0.5 * hand.pad_length + _EPS)
-    start = pairs.group_start
+    start, group = pairs.group_start, pairs.group
+    rotations, groups = foot.shape[0], len(start)
+    cells = rotations * groups
 
-    behind = np.logical_or.reduceat(foot & (d < -delta), start, axis=1)
+    def per_candidate(r: NDArray[np.int64], e: NDArray[np.int64], rows: NDArray[np.int64],
+                      weights: Array | None = None) -> Array:
+        """Sum over the (rotation r, row rows[e]) hits of each candidate (rotation, group)."""
+        return np.bincount(r * groups + group[rows[e]], weights, cells).reshape(rotations, groups)
+
+    # Rows are split once by depth: finger 1 may only touch rows near d = 0 (its contacts)
+    # or behind it (a collision); finger 2's contacts lie beyond d = δ.
+    d_row = pairs.d
+    behind_rows = np.flatnonzero(d_row < -delta)
+    near_rows = np.flatnonzero(np.abs(d_row) <= delta)
+    far_rows = np.flatnonzero(d_row > delta)
+    r, e = np.nonzero(foot[:, behind_rows])
+    behind = per_candidate(r, e, behind_rows) > 0
     d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
-    d2_row = d2[:, pairs.group]
-    near1 = foot & (d <= delta)
-    far = foot & (d >= d2_row - delta)
-    contacts = np.add.reduceat(near1.astype(np.int32) + far, start, axis=1)
-
-    n = normals[pairs.voxel]
-    far_f = far.astype(np.float64)
-    sums = np.stack([np.add.reduceat(far_f * n[:, k], start, axis=1) for k in range(3)], -1)
+    r, e = np.nonzero(foot[:, near_rows])
+    near1 = per_candidate(r, e, near_rows)
+    hit = foot[:, far_rows] & (d_row[far_rows] >= d2[:, group[far_rows]] - delta)
+    r, e = np.nonzero(hit)
+    far = per_candidate(r, e, far_rows)
+    # A far contact that is also within δ of finger 1 (a thin part) counts for both pads.
+    contacts = np.rint(near1 + far).astype(np.int64)
+    n = normals[pairs.voxel[far_rows[e]]]
+    sums = np.stack([per_candidate(r, e, far_rows, n[:, k]) for k in range(3)], -1)
     length = np.linalg.norm(sums, axis=-1)
     facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
 
@@ -130,4 +145,4 @@ def evaluate_contacts(
     f1 = np.full(d2.shape, np.inf)
     safe = np.maximum(contacts, 1)
     f1[ok] = np.where(contacts[ok] >= s0, 1.0, np.exp(s0 / safe[ok]))
-    return ContactResult(f1, np.where(ok, d2, np.nan), contacts.astype(np.int64), reject)
+    return ContactResult(f1, np.where(ok, d2, np.nan), contacts, reject)

@@ -1,0 +1,110 @@
+"""``python -m grasp.bench table1|profile|scaling|memory [--json]`` (INTERFACES.md)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict
+
+from grasp.bench import memory, pin_one_core, profile, progress, scaling, table1
+from grasp.cliutil import OneLineParser
+
+PROG = "python -m grasp.bench"
+
+
+def _plot_profile(data: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, label in zip(axes, ("clean", "noisy"), strict=True):
+        for name, style in (("box", "o-"), ("notched-box", "s-")):
+            pts = [(y * 1000, f) for y, f in data[name][label] if f is not None]
+            if pts:
+                ys, fs = zip(*pts, strict=True)
+                ax.semilogy(ys, fs, style, label=name, ms=4)
+        ax.axvspan(-10, 10, color="0.9", zorder=0, label="notch (notched box)")
+        ax.set_title(f"grasps from straight above, {label} model"
+                     + (" (paper's noise)" if label == "noisy" else ""))
+        ax.set_xlabel("position along the long axis y (mm)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("best F (lower is better; gaps: no feasible grasp)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("F against position (the seed paper's Fig. 6 and 7)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _print_table1(rows: list[dict]) -> None:
+    print(f"{'model':<12} {'points':>7} {'voxels':>7} {'(paper)':>7} {'solid':>6} {'cands':>6} "
+          f"{'feasible':>8} {'time ms':>8} {'paper ms':>8} {'speed-up':>8}  best F (S, width)")
+    for r in rows:
+        paper = f"{r['paper_time_s'] * 1000:.0f}" if r["paper_time_s"] else "—"
+        speed = f"{r['speedup']:.0f}×" if r["speedup"] else "—"
+        pv = r["paper_voxels"] or "—"
+        b = r["best"]
+        best = f"{b['F']:.3g} ({b['contacts']}, {b['width'] * 1000:.1f} mm)" if b else "none"
+        print(f"{r['model']:<12} {r['oriented_points']:>7} {r['voxels']:>7} {pv:>7} "
+              f"{r['solid_voxels']:>6} {r['candidates']:>6} {r['feasible']:>8} "
+              f"{r['time_s'] * 1000:>8.2f} {paper:>8} {speed:>8}  {best}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(prog=PROG, description="Planner benchmarks against the seed paper.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    t = sub.add_parser("table1", help="the paper's Table 1: voxels, candidates, time")
+    t.add_argument("--json", action="store_true")
+    t.add_argument("--repeats", type=int, default=7)
+    t.add_argument("--noise", choices=("none", "paper"), default="none")
+    p = sub.add_parser("profile", help="F along the long axis, grasps from above (Fig. 6/7)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="OUT.png", default=None)
+    p.add_argument("--seed", type=int, default=1)
+    s = sub.add_parser("scaling", help="time against voxels: the box lengthened ×1, ×2, ×4")
+    s.add_argument("--json", action="store_true")
+    m = sub.add_parser("memory", help="peak memory planning on a 100,000-point cloud")
+    m.add_argument("--json", action="store_true")
+    m.add_argument("--points", type=int, default=100_000)
+    args = parser.parse_args(argv)
+    pin_one_core()
+
+    if args.command == "table1":
+        rows = table1(max(1, args.repeats), noise=args.noise)
+        print(json.dumps({"rows": rows}, indent=1)) if args.json else _print_table1(rows)
+    elif args.command == "profile":
+        data = profile(seed=args.seed)
+        if args.plot:
+            _plot_profile(data, args.plot)
+            progress(f"wrote {args.plot}")
+        if args.json:
+            print(json.dumps(data))
+        else:
+            for name, series in data.items():
+                for label, pts in series.items():
+                    text = " ".join(f"{y * 1000:+.1f}:{'—' if f is None else f'{f:.3g}'}"
+                                    for y, f in pts)
+                    print(f"{name:<12} {label:<6} {text}")
+    elif args.command == "scaling":
+        rows = scaling()
+        if args.json:
+            print(json.dumps({"rows": rows}, indent=1))
+        else:
+            for r in rows:
+                print(f"box ×{r['factor']}: {r['voxels']} voxels, {r['candidates']} candidates, "
+                      f"{r['time_s'] * 1000:.2f} ms, {r['per_voxel_us']:.1f} µs per voxel")
+    else:
+        report = memory(args.points)
+        if args.json:
+            print(json.dumps(asdict(report)))
+        else:
+            print(f"{report.oriented_points} points → {report.voxels} voxels in "
+                  f"{report.time_s * 1000:.0f} ms; plan's peak allocations {report.peak_mb:.1f} MB, "
+                  f"process peak RSS {report.max_rss_mb:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""Pictures of a plan: the voxel model with the best grasps' fingers and palm as boxes.
+
+Matplotlib's Agg backend, so it works on a headless robot computer. Millimetres on the axes
+(a picture is for a person); the geometry drawn is exactly the planner's hand model.
+"""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from grasp.config import HandGeometry  # noqa: E402
+from grasp.planner import Grasp, PlanResult  # noqa: E402
+
+_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
+
+
+def _box(lo: NDArray, hi: NDArray, pose: NDArray) -> list[NDArray]:
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    world = corners @ pose[:3, :3].T + pose[:3, 3]
+    return [world[list(f)] for f in _FACES]
+
+
+def hand_boxes(grasp: Grasp, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
+    """Fingers (closed at the grasp width) and palm in the grasp frame, no margins."""
+    hw, hl, t = hand.pad_width / 2, hand.pad_length / 2, hand.finger_thickness
+    w = grasp.width / 2
+    px = hand.palm_width / 2
+    return [
+        (np.array([-w - t, -hw, -hl]), np.array([-w, hw, hl])),
+        (np.array([w, -hw, -hl]), np.array([w + t, hw, hl])),
+        (np.array([-px, -hw, -hl - hand.palm_depth]), np.array([px, hw, -hl])),
+    ]
+
+
+def _voxel_faces(centres: NDArray, size: float) -> list[NDArray]:
+    faces = []
+    eye = np.eye(4)
+    for c in centres:
+        eye[:3, 3] = c
+        faces += _box(np.full(3, -size / 2), np.full(3, size / 2), eye)
+    return faces
+
+
+def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int = 3,
+                hand: HandGeometry | None = None, table: float | None = None) -> None:
+    """Write a PNG: two views of the surface voxels and the ``show`` best grasps."""
+    hand = hand or HandGeometry()
+    model = result.model
+    mm = 1000.0
+    fig = plt.figure(figsize=(12, 6), dpi=100)
+    colours = ["tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink"]
+    for k, (elev, azim) in enumerate(((25, -60), (5, 0))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        faces = _voxel_faces(model.surface_centres * mm, model.voxel_size * mm)
+        shade = np.repeat((model.surface_normals @ np.array([0.3, -0.5, 0.8]) + 1.5) / 2.5, 6)
+        ax.add_collection3d(Poly3DCollection(faces, facecolors=plt.cm.Blues(0.35 + 0.5 * shade),
+                                             edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
+        lo = model.surface_centres.min(axis=0) * mm - 40
+        hi = model.surface_centres.max(axis=0) * mm + 40
+        for i, g in enumerate(result.grasps[:show]):
+            pose = g.pose.copy()
+            pose[:3, 3] *= mm
+            polys = []
+            for blo, bhi in hand_boxes(g, hand):
+                polys += _box(blo * mm, bhi * mm, pose)
+            c = colours[i % len(colours)]
+            ax.add_collection3d(Poly3DCollection(polys, facecolors=c, alpha=0.35 if i else 0.6,
+                                                 edgecolors=c, linewidths=0.5))
+            every = np.concatenate(polys)
+            lo, hi = np.minimum(lo, every.min(axis=0)), np.maximum(hi, every.max(axis=0))
+        if table is not None:
+            xx, yy = np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])
+            ax.plot_surface(xx, yy, np.full_like(xx, table * mm), color="0.7", alpha=0.3)
+        span = (hi - lo).max() / 2
+        mid = (hi + lo) / 2
+        ax.set_xlim(mid[0] - span, mid[0] + span)
+        ax.set_ylim(mid[1] - span, mid[1] + span)
+        ax.set_zlim(mid[2] - span, mid[2] + span)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_xlabel("x mm")
+        ax.set_ylabel("y mm")
+        ax.set_zlabel("z mm")
+    best = result.grasps[0] if result.grasps else None
+    title = (f"{model.voxels} surface voxels, {result.feasible} feasible; best F = {best.score:.3g} "
+             f"(S = {best.contacts}, width {best.width * mm:.1f} mm)" if best
+             else f"no feasible grasp: {result.reason}")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
