@@ -215,7 +215,7 @@ class KatanaEmulator:
                 reply = p.reply_frame(self._handle(payload, t))
             except _Refuse as r:
                 self._last_error = (payload[0], r.code, r.axis, r.text)
-                if self.faults.refuse_style == "error" or r.code == -13 or r.code == -2:
+                if self.faults.refuse_style == "error" or r.code == -13:
                     reply = p.reply_frame(
                         bytes((p.ERROR_FLAG, payload[0])) + struct.pack(">b", r.code)
                     )

@@ -228,6 +228,12 @@ def model_from_dict(d: dict) -> ArmModel:
         raise ValueError(f"calibration must be '300' or '400', not {model.calibration!r}")
     if model.trajectory not in ("G", "H"):
         raise ValueError(f"trajectory must be 'G' or 'H', not {model.trajectory!r}")
+    for i, m in enumerate(motors):
+        if not m.encoder_min <= m.calibration_park <= m.encoder_max:
+            raise ValueError(f"motor {i + 1} calibration_park outside its encoder limits")
+    g = model.gripper
+    for enc in (g.open_encoder, g.closed_encoder):
+        model.check_encoder(6, enc)
     if sorted(model.calibration_order) != list(range(1, NUM_MOTORS + 1)):
         raise ValueError("calibration_order must name each motor 1…6 once")
     return model

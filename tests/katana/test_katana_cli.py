@@ -23,9 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
+def cli(*args: str, module: str = "hardware.katana") -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "hardware.katana", *args],
+        [sys.executable, "-m", module, *args],
         cwd=ROOT,
         env=ENV,
         capture_output=True,
@@ -128,15 +128,7 @@ def test_emulator_rejects_bad_flags() -> None:
         ["--pty", "--tcp", "1"],
         ["--pty", "--crash-motor", "7"],
     ):
-        proc = subprocess.run(
-            [sys.executable, "-m", "sim_stubs.katana", *flags],
-            cwd=ROOT,
-            env=ENV,
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-        assert proc.returncode == 2, flags
+        assert cli(*flags, module="sim_stubs.katana").returncode == 2, flags
 
 
 def test_driver_timeout_is_named(served) -> None:

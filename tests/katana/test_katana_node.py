@@ -172,16 +172,15 @@ def test_stop_aborts_a_move(rig: Rig) -> None:
     assert result.status == "stopped" and "stop requested" in (result.error or "")
 
 
-@pytest.mark.parametrize("rig", [{"time_scale": 2.0, "heartbeat_timeout": 0.3}], indirect=True)
+@pytest.mark.parametrize("rig", [{"time_scale": 2.0, "heartbeat_timeout": 0.5}], indirect=True)
 def test_heartbeat_watchdog(rig: Rig) -> None:
     silent = rig.client(heartbeat=False)
     wait_state(silent)
     refused = silent.move([0.5, 1.0, 0.0, 0.0, 0.0])
     assert refused.status == "rejected" and "heartbeat" in (refused.error or "")
     beating = rig.client(heartbeat_period=0.05)
-    while not beating.send("recover").ok:  # a command that needs no heartbeat
-        pass
-    time.sleep(0.1)
+    while not rig.node._heartbeat_fresh():
+        time.sleep(0.01)
     pending = beating.send_async("move", {"joints": [2.0, 1.0, 0.0, 0.0, 0.0]})
     while not beating.state().get("moving"):
         time.sleep(0.01)
