@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +28,7 @@ from . import trajectory
 from .errors import (
     CommandRefused,
     FirmwareError,
+    KatanaError,
     MotorCrashed,
     MoveAborted,
     MoveTimeout,
@@ -165,7 +166,12 @@ class Katana:
 
     def calibrate(self, timeout: float = 120.0) -> None:
         """Calibrate in the model's style ("400": all motors at once; "300": motor by
-        motor), then leave the motors holding."""
+        motor), then leave the motors holding.
+
+        The 300 sequence per motor: `C, SID, 4, ±32000` drives it towards its stop, the
+        stop is found by zero velocity (or msf 1), `C, SID+128, 8, encoder offset` sets
+        the actual position, then the motor moves to its park position. Sending the
+        search with the CALIB flag is an inference, checked against the emulator only."""
         self._stop.clear()
         deadline = time.monotonic() + timeout
         with self._command_lock:
@@ -189,10 +195,19 @@ class Katana:
         motor = self.model.motors[sid - 1]
         toward = CALIBRATION_SEARCH if motor.encoder_offset > 0 else -CALIBRATION_SEARCH
         self._set(sid, p.MOTOR_CALIBRATE, toward, what=f"calibration search of motor {sid}")
+        first = self.motor_state(sid).position
+        # at the stop: the flag says so, or the motor has moved and stands still again
         self._wait_motor(
             sid,
             deadline,
-            lambda s: s.msf != p.MSF_CALIBRATING and s.velocity == 0,
+            lambda s: (
+                s.msf == p.MSF_MECH_STOP
+                or (
+                    s.msf != p.MSF_CALIBRATING
+                    and s.velocity == 0
+                    and abs(s.position - first) > self.model.move_tolerance
+                )
+            ),
             self.poll_interval,
             f"calibration of motor {sid}",
         )
@@ -295,45 +310,54 @@ class Katana:
         segments: `H` segments for all motors (Katana 400/450) or, with the model's
         trajectory style "G" (Katana 300), per-motor `G` segments started segment by
         segment and checked by position."""
+        if self.model.trajectory == "G" and not wait:
+            raise ValueError("Katana 300 (G) trajectories start segment by segment: wait=True")
         start = self.read_encoders()
         plan = trajectory.plan(self.model, start, times, points, velocities)
         if timeout is None:
             timeout = 1.5 * plan.total_time + 2.0
         deadline = time.monotonic() + timeout
-        final = dict(zip(ARM_MOTORS, plan.final_targets(), strict=True))
-        with self._command_lock:
-            self._stop.clear()
-            if self.model.trajectory == "H":
-                for k, segs in enumerate(plan.segments):
-                    more = p.MORE_LAST if k == len(plan.segments) - 1 else p.MORE_HOLD
-                    hold = trajectory.hold_segment(start[GRIPPER - 1], segs[0].duration)
-                    self._exchange_ack(
-                        p.trajectory_segment(
-                            (*segs, hold), more, p.EXACT_HOLD | p.EXACT_NO_GRIPPER
-                        ),
-                        "trajectory segment",
-                        motion=True,
-                    )
+        self._stop.clear()
         if self.model.trajectory == "H":
+            last = len(plan.segments) - 1
+            exact = p.EXACT_HOLD | p.EXACT_NO_GRIPPER
+            self._upload(
+                p.trajectory_segment(
+                    (*segs, trajectory.hold_segment(start[GRIPPER - 1], segs[0].duration)),
+                    p.MORE_LAST if k == last else p.MORE_HOLD,
+                    exact,
+                )
+                for k, segs in enumerate(plan.segments)
+            )
             if wait:
+                final = dict(zip(ARM_MOTORS, plan.final_targets(), strict=True))
                 self.wait_for(final, deadline - time.monotonic(), reader)
             return plan
         for segs in plan.segments:
-            with self._command_lock:
-                for sid, seg in zip(ARM_MOTORS, segs, strict=True):
-                    self._exchange_ack(p.poly_segment(sid, seg), "G segment", motion=True)
-                self._exchange_ack(
-                    p.start_segments(p.MORE_LAST, p.EXACT_HOLD), "start segments", motion=True
-                )
-            if not wait:
-                break
-            self.wait_for(
-                dict(zip(ARM_MOTORS, (s.target for s in segs), strict=True)),
-                deadline - time.monotonic(),
-                reader,
-                use_flags=False,
+            self._upload(
+                [
+                    *(p.poly_segment(sid, seg) for sid, seg in zip(ARM_MOTORS, segs, strict=True)),
+                    p.start_segments(p.MORE_LAST, p.EXACT_HOLD),
+                ]
             )
+            targets = dict(zip(ARM_MOTORS, (s.target for s in segs), strict=True))
+            self.wait_for(targets, deadline - time.monotonic(), reader, use_flags=False)
         return plan
+
+    def _upload(self, requests: Iterable[p.Request[p.Ack]]) -> None:
+        """Send segment uploads / starts under the command lock. On any failure clear
+        the move buffers and stop, so that no half-loaded trajectory can start later."""
+        with self._command_lock:
+            try:
+                for request in requests:
+                    self._exchange_ack(request, "trajectory segment", motion=True)
+            except KatanaError:
+                try:
+                    self._set(0, p.CLEAR_MOVEBUFFER, 0, what="clear move buffers")
+                    self.stop()
+                except KatanaError as e:
+                    log.error("could not clear the move buffers after a failed upload: %s", e)
+                raise
 
     def wait_for(
         self,

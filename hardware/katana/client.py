@@ -101,6 +101,7 @@ class KatanaClient:
         self._state_event = threading.Event()
         self._sub = session.declare_subscriber(self.keys.state, self._on_state)
         self._hb_stop = threading.Event()
+        self._hb_sent = threading.Event()
         self._hb_thread: threading.Thread | None = None
         if heartbeat:
             self._hb_thread = threading.Thread(
@@ -167,6 +168,8 @@ class KatanaClient:
         if timeout is not None:
             body["timeout"] = timeout
         pending = PendingCommand(rid, command)
+        if self._hb_thread is not None:
+            self._hb_sent.wait(1.0)  # the node wants a heartbeat before the first motion
 
         def on_reply(reply: zenoh.Reply) -> None:
             ok = reply.ok
@@ -230,6 +233,7 @@ class KatanaClient:
         try:
             while not self._hb_stop.is_set():
                 pub.put(json.dumps({"client": self._client_id, "seq": seq, "stamp": time.time()}))
+                self._hb_sent.set()
                 seq += 1
                 self._hb_stop.wait(period)
         except zenoh.ZError:

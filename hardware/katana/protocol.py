@@ -63,11 +63,14 @@ R = TypeVar("R")
 
 @dataclass(frozen=True)
 class Request(Generic[R]):
-    """One command: the request payload, its reply payload length and reply decoder."""
+    """One command: the request payload, its reply payload length and reply decoder.
+    `idempotent`: sending it twice does no harm (a lost reply may be retried); segment
+    uploads and starts are not (a repeated `H` would replay a segment)."""
 
     payload: bytes
     reply_len: int
     decode: Callable[[bytes], R]
+    idempotent: bool = True
 
     @property
     def command(self) -> int:
@@ -233,7 +236,7 @@ def set_motor(sid: int, flag: int, position: int, actual: bool = False) -> Reque
     with target `position` (ticks); `actual` sets the actual position instead (SID+128)."""
     b1 = _sid(sid, allow_all=True) + (SET_ACTUAL_POSITION if actual else 0)
     payload = bytes((ord("C"), b1, _u8(flag, "flag"))) + i16(position)
-    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]))
+    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]), False)
 
 
 def _decode_motor_state(sid: int) -> Callable[[bytes], MotorState]:
@@ -289,7 +292,7 @@ class Segment:
 def poly_segment(sid: int, segment: Segment) -> Request[Ack]:
     """`G`: load one polynomial segment for motor `sid`."""
     payload = bytes((ord("G"), _sid(sid))) + i16(segment.target) + i16(segment.duration)
-    return Request(payload + segment.coefficients(), 2, lambda p: Ack(p[1] != 0))
+    return Request(payload + segment.coefficients(), 2, lambda p: Ack(p[1] != 0), False)
 
 
 def start_segments(moreflag: int = MORE_LAST, exactflag: int = EXACT_HOLD) -> Request[Ack]:
@@ -298,6 +301,7 @@ def start_segments(moreflag: int = MORE_LAST, exactflag: int = EXACT_HOLD) -> Re
         bytes((0xC7, _u8(moreflag, "moreflag"), _u8(exactflag, "exactflag"))),
         2,
         lambda p: Ack(p[1] != 0),
+        False,
     )
 
 
@@ -310,7 +314,7 @@ def trajectory_segment(
         raise ValueError(f"an H segment needs {NUM_MOTORS} motor segments, got {len(segments)}")
     body = b"".join(i16(s.duration) + i16(s.target) + s.coefficients() for s in segments)
     payload = b"H" + body + bytes((_u8(moreflag, "moreflag"), _u8(exactflag, "exactflag")))
-    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]))
+    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]), False)
 
 
 def crash_limits(motor: int, on: bool) -> Request[Ack]:

@@ -1,9 +1,11 @@
 """The serial link to the Katana: 57600 8N1 over anything `serial.serial_for_url` opens
 (a device, a pty, ``socket://host:port``, ``loop://``). One exchange = flush the input,
 write the request frame, read the fixed-length reply; a timeout, a short reply, a bad CRC
-or a wrong echo is retried (3 tries in all, as KNI does). A firmware error frame (byte 192)
-is not retried: its text is requested and raised as `FirmwareError`. One lock serialises
-exchanges so that concurrent callers never interleave frames."""
+or a wrong echo is retried (3 tries in all, as KNI does) for requests that are harmless
+to repeat; segment uploads and starts are sent once (a retry could replay a segment). A
+firmware error frame (byte 192) is not retried: its text is requested and raised as
+`FirmwareError`. One lock serialises exchanges so that concurrent callers never
+interleave frames."""
 
 from __future__ import annotations
 
@@ -82,7 +84,8 @@ class Transport:
         with self._lock:
             self.stats.exchanges += 1
             last: LinkError | None = None
-            for attempt in range(self._tries):
+            # a lost reply may mean an executed command: repeat only harmless ones
+            for attempt in range(self._tries if request.idempotent else 1):
                 if attempt:
                     self.stats.retries += 1
                 try:
@@ -94,7 +97,8 @@ class Transport:
                     last = e
             self.stats.failures += 1
             assert last is not None
-            raise type(last)(f"{last} (after {self._tries} tries)") from last
+            tries = self._tries if request.idempotent else 1
+            raise type(last)(f"{last} (after {tries} {'tries' if tries > 1 else 'try'})") from last
 
     def _once(self, request: Request[R]) -> bytes:
         port = self._port

@@ -231,3 +231,22 @@ def test_garbage_and_bad_frames_do_not_break_the_emulator(emulated_arm) -> None:
     arm.ping()
     assert emu.bad_frames >= 1
     arm.read_encoders()
+
+
+def test_failed_segment_upload_is_not_retried_and_clears_the_buffers(emulated_arm) -> None:
+    arm, emu = emulated_arm()
+    respond, seen = emu.respond, []
+
+    def corrupt_h(payload: bytes) -> bytes | None:
+        reply = respond(payload)
+        if payload[:1] == b"H" and reply:
+            seen.append(payload)
+            return reply[:-1] + bytes((reply[-1] ^ 1,))
+        return reply
+
+    arm.move_joints(Q)
+    emu.respond = corrupt_h  # type: ignore[method-assign]
+    with pytest.raises(BadCrc, match="after 1 try"):
+        arm.follow_trajectory([0.5, 1.0], [Q + 0.05, Q + 0.1])
+    assert len(seen) == 1  # a repeated H would replay the segment
+    assert emu._hbuf == [] and not settle(arm).moving
