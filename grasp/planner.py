@@ -196,14 +196,14 @@ def _constrained_candidates(
 def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: float,
                   top: int) -> list[int]:
     """The first ``top`` of ``order`` that are not the same grasp as a better one."""
-    cos_limit = math.cos(angle)
+    cos_limit = math.cos(angle) + 1e-9  # strictly within: neighbouring rotation steps stay
     kept: list[int] = []
     for i in order:
         if kept:
             k = poses[kept]
             close = np.linalg.norm(k[:, :3, 3] - poses[i, :3, 3], axis=1) <= voxel + 1e-12
-            same_x = np.abs(k[:, :3, 0] @ poses[i, :3, 0]) >= cos_limit
-            same_z = k[:, :3, 2] @ poses[i, :3, 2] >= cos_limit
+            same_x = np.abs(k[:, :3, 0] @ poses[i, :3, 0]) > cos_limit
+            same_z = k[:, :3, 2] @ poses[i, :3, 2] > cos_limit
             if (close & same_x & same_z).any():
                 continue
         kept.append(int(i))
