@@ -4,8 +4,8 @@ Frames and conventions
 ----------------------
 Base frame ``B``: KNI's origin, on the joint-1 (base pan) axis at the height of the joint-2
 (shoulder) axis; z up, x the direction the arm points at q1 = 0, y = z × x. The arm stands
-``ArmModel.base_height`` above its mounting plate (not part of these functions: compose
-with the mount transform yourself).
+``ArmModel.base_height`` above its mounting plate (`mount_pose`; poses here are in the base
+frame).
 
 Tool frame ``T`` (the grasp frame of METHOD.md §5): origin at the grasp origin, the midpoint
 between the pads, ``ArmModel.tool_length`` from the wrist pitch axis along the approach;
@@ -53,6 +53,7 @@ __all__ = [
     "inverse_batch",
     "jacobian",
     "jacobian_batch",
+    "mount_pose",
 ]
 
 F = NDArray[np.float64]
@@ -102,6 +103,14 @@ def forward(q: ArrayLike, model: ArmModel | None = None) -> F:
     if qa.shape != (NUM_JOINTS,):
         raise ValueError(f"q must have shape ({NUM_JOINTS},), got {qa.shape}")
     return forward_batch(qa, model)
+
+
+def mount_pose(model: ArmModel | None = None) -> F:
+    """Pose (4, 4) of the base frame in the mounting-plate frame (same axes, z up, the
+    origin `base_height` m above the plate on the joint-1 axis): p_plate = M @ p_base."""
+    out = np.eye(4)
+    out[2, 3] = _model(model).base_height
+    return out
 
 
 def approach_plane_normal(points: ArrayLike) -> F:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import struct
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hardware.katana import protocol as p
 from hardware.katana.crc import crc16_arc
@@ -188,3 +190,25 @@ def test_frame_parser_skips_garbage_and_bad_frames() -> None:
     assert parser.feed(good[:4], 1.0) == []  # half a frame, then nothing …
     assert parser.feed(b"", 1.2) == []  # … is dropped after the inter-byte timeout
     assert parser.feed(good, 1.3) == [b"Z"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=1, max_size=80))
+def test_any_payload_gets_a_reply_or_silence_never_an_exception(payload: bytes) -> None:
+    emu, clock = make()
+    for cmd in (payload, bytes((payload[0] & 0x7F | 0x40,)) + payload[1:]):
+        reply = emu.respond(cmd)
+        assert reply is None or int.from_bytes(reply[-2:], "big") == crc16_arc(reply[:-2])
+        clock.t += 0.37
+    assert ask(emu, p.ping()) == p.Echo()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.binary(max_size=40), max_size=8))
+def test_parser_survives_any_byte_stream(chunks: list[bytes]) -> None:
+    parser = FrameParser()
+    for i, chunk in enumerate(chunks):
+        for payload in parser.feed(chunk, i * 0.01):
+            assert 0 < len(payload) < 256
+    parser.feed(b"", 10.0)  # anything half-received is dropped
+    assert parser.feed(p.frame(b"Z"), 10.01) == [b"Z"]

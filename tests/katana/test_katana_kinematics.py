@@ -190,3 +190,11 @@ def test_model_is_a_parameter(tmp_path) -> None:
     assert k.forward(np.zeros(5), longer)[0, 3] == pytest.approx(L1 + L2 + 0.40)
     T = k.forward(np.array([0.1, 1.0, -0.5, 0.4, 0.2]), longer)
     np.testing.assert_allclose(k.forward(k.inverse(T, model=longer), longer), T, atol=1e-9)
+
+
+def test_mount_pose_lifts_the_base_frame_by_the_base_height() -> None:
+    M = k.mount_pose()
+    np.testing.assert_allclose(M[:3, :3], np.eye(3))
+    assert M[2, 3] == pytest.approx(0.2015)
+    tool_on_plate = M @ k.forward(np.zeros(5))
+    assert tool_on_plate[2, 3] == pytest.approx(0.2015)

@@ -137,3 +137,35 @@ def test_transport_over_loop_names_timeouts_and_short_replies() -> None:
     silent._port.write = lambda data: len(data)  # type: ignore[method-assign]
     with pytest.raises(DeviceTimeout):
         silent.exchange(p.ping())
+
+
+REQUESTS = [
+    p.get_firmware(),
+    p.ping(),
+    p.identify(),
+    p.set_motor(1, 24, 0),
+    p.motor_state(1),
+    p.positions(),
+    p.flags(),
+    p.sensors(),
+    p.start_segments(),
+    p.crash_limits(1, True),
+    p.parameters(1, 240),
+    p.error_text(),
+    p.poly_segment(1, p.Segment(0, 1, 0, 0, 0, 0)),
+]
+
+
+@given(st.sampled_from(REQUESTS), st.binary(max_size=90))
+def test_any_reply_bytes_decode_or_raise_a_link_error(request_: p.Request, raw: bytes) -> None:
+    try:
+        payload = p.check_reply(raw, request_)
+    except (ShortReply, BadCrc, BadEcho):
+        return
+    request_.decode(payload)
+
+
+@given(st.sampled_from(REQUESTS), st.binary(min_size=90, max_size=90))
+def test_every_well_framed_reply_decodes(request_: p.Request, body: bytes) -> None:
+    payload = bytes((request_.echo,)) + body[: request_.reply_len - 1]
+    request_.decode(p.check_reply(p.reply_frame(payload), request_))
