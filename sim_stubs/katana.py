@@ -123,6 +123,7 @@ class KatanaEmulator:
         faults: Faults | None = None,
         calibration_time: float = 8.0,
         clock: Callable[[], float] = time.monotonic,
+        read_latency: float = 0.0,
     ) -> None:
         if time_scale <= 0:
             raise ValueError("time_scale must be positive")
@@ -130,6 +131,7 @@ class KatanaEmulator:
         self.time_scale = time_scale
         self.faults = faults or Faults()
         self.calibration_time = calibration_time
+        self.read_latency = read_latency  # real s before an `N` reply (the arm: 0.040–0.055)
         self._clock = clock
         self._t0 = clock()
         self._lock = threading.RLock()
@@ -499,6 +501,8 @@ class _Server:
                 return
             for payload in parser.feed(data, time.monotonic()):
                 reply = self.emulator.respond(payload)
+                if reply and payload[:1] == b"N" and self.emulator.read_latency > 0:
+                    time.sleep(self.emulator.read_latency)
                 if reply:
                     try:
                         write(reply)
@@ -645,6 +649,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="answer refused commands with ok = 0 or the firmware error frame",
     )
     ap.add_argument("--seed", type=int, default=0, help="seed of the fault draws")
+    ap.add_argument(
+        "--read-latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="real seconds before each N (all encoders / flags) reply; the real arm: 0.04-0.055",
+    )
     ap.add_argument("--model", help="arm model TOML (default: the packaged 6M180)")
     args = ap.parse_args(argv)
     if args.silence_after is not None and args.silence_after < 0:
@@ -662,8 +673,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.refuse_style,
         args.seed,
     )
+    if not 0.0 <= args.read_latency < 10.0:
+        ap.error("--read-latency must be in [0, 10) s")
     emulator = KatanaEmulator(
-        model, args.time_scale, args.calibrated, faults, args.calibration_time
+        model,
+        args.time_scale,
+        args.calibrated,
+        faults,
+        args.calibration_time,
+        read_latency=args.read_latency,
     )
     server: _Server
     if args.pty:

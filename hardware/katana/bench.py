@@ -7,7 +7,8 @@
 - `ik`: vectorised inverse kinematics of random reachable poses (target ≥ 200,000
   poses/s), and forward kinematics for comparison.
 - `node_state`: the Zenoh node's state rate seen by a subscriber on loopback, idle and
-  during a long move (target ≥ 10 Hz).
+  while it serves a long move (target ≥ 10 Hz); `node_state_45ms_reads` the same with
+  the emulator answering encoder reads after 45 ms, like the real arm.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -90,50 +90,67 @@ def bench_ik(n: int) -> dict[str, Any]:
     }
 
 
-def bench_node_state(seconds: float) -> dict[str, Any]:
+def bench_node_state(seconds: float, read_latency: float = 0.0) -> dict[str, Any]:
+    """State messages per second seen by a subscriber, idle and while the node serves a
+    long move command; `read_latency` (s) delays the emulator's `N` replies like the
+    real arm's 40–55 ms encoder reads."""
     import zenoh
 
     from sim_stubs.katana import KatanaEmulator, PtyServer
 
+    from .client import KatanaClient
     from .keys import ArmKeys, session_config
     from .node import ArmNode, NodeConfig
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    emu = KatanaEmulator(calibrated=True)
+    emu = KatanaEmulator(calibrated=True, read_latency=read_latency)
     stamps: list[float] = []
+    flag_ages: list[float] = []
+
+    def on_state(sample: zenoh.Sample) -> None:
+        stamps.append(time.monotonic())
+        age = json.loads(sample.payload.to_bytes()).get("flags_age")
+        if age is not None:
+            flag_ages.append(age)
+
     with PtyServer(emu) as server, Katana.open(server.path) as arm:
         a = zenoh.open(session_config(listen=[endpoint], multicast=False))
         b = zenoh.open(session_config(connect=[endpoint], multicast=False))
         node = ArmNode(arm, a, NodeConfig("bench", rate=20.0, heartbeat_timeout=0))
         node.start()
-        sub = b.declare_subscriber(
-            ArmKeys("bench").state, lambda _: stamps.append(time.monotonic())
-        )
+        client = KatanaClient(b, "bench", heartbeat=False)
+        sub = b.declare_subscriber(ArmKeys("bench").state, on_state)
         time.sleep(seconds)
         idle = len(stamps) / seconds
         stamps.clear()
-        mover = threading.Thread(
-            target=arm.move_joints, args=([2.5, 1.0, 0.0, 0.0, 0.0],), kwargs={"wait": False}
-        )
-        mover.start()
+        pending = client.send_async("move", {"joints": [2.5, 1.0, 0.0, 0.0, 0.0]})
         time.sleep(seconds)
         moving = len(stamps) / seconds
+        moved = not pending.done()  # still moving at the end of the measurement
         gaps = np.diff(stamps) if len(stamps) > 1 else np.array([np.nan])
+        client.stop()
         sub.undeclare()
+        client.close()
         node.close()
-        arm.stop()
         b.close()
         a.close()
     return {
+        "read_latency_s": read_latency,
         "configured_hz": 20.0,
         "idle_hz": idle,
         "moving_hz": moving,
+        "move_still_running": moved,
         "max_gap_moving_s": float(np.nanmax(gaps)),
+        "max_flags_age_s": float(max(flag_ages, default=float("nan"))),
         "target_hz": 10.0,
         "met": bool(min(idle, moving) >= 10.0),
     }
+
+
+def bench_node_state_real_latency(seconds: float) -> dict[str, Any]:
+    return bench_node_state(seconds, read_latency=0.045)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -148,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         ("encoder_read", bench_encoder_read, args.reads),
         ("ik", bench_ik, args.poses),
         ("node_state", bench_node_state, args.seconds),
+        ("node_state_45ms_reads", bench_node_state_real_latency, args.seconds),
     ):
         print(f"bench: {name} …", file=sys.stderr, flush=True)
         results[name] = fn(arg)

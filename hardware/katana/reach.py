@@ -49,8 +49,9 @@ class KatanaReach:
 
     @property
     def constraint(self) -> ApproachPlane:
-        return ApproachPlane(point=self.cloud_from_base[:3, 3].copy(),
-                             direction=self.cloud_from_base[:3, 2].copy())
+        return ApproachPlane(
+            point=self.cloud_from_base[:3, 3].copy(), direction=self.cloud_from_base[:3, 2].copy()
+        )
 
     def solve(self, poses: ArrayLike) -> tuple[F, NDArray[np.bool_]]:
         """Joint solutions (N×5, rad; NaN rows where none) for grasp poses in C."""
