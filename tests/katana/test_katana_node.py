@@ -44,10 +44,11 @@ class Rig:
         faults: Faults | None = None,
         time_scale: float = 25.0,
         heartbeat_timeout: float = 1.0,
+        calibrated: bool = True,
     ) -> None:
-        self.emu = KatanaEmulator(time_scale=time_scale, calibrated=True, faults=faults)
+        self.emu = KatanaEmulator(time_scale=time_scale, calibrated=calibrated, faults=faults)
         self.server = PtyServer(self.emu)
-        self.arm = Katana.open(self.server.path, poll_interval=0.01)
+        self.arm = Katana.open(self.server.path, poll_interval=0.01, calibration_poll=0.05)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.node_session = zenoh.open(session_config(listen=[endpoint], multicast=False))
         self.client_session = zenoh.open(session_config(connect=[endpoint], multicast=False))
@@ -116,6 +117,23 @@ def test_move_command_and_state_stream(rig: Rig) -> None:
     time.sleep(0.2)
     assert any(e["id"] == result.id and e["status"] == "succeeded" for e in events)
     sub.undeclare()
+
+
+@pytest.mark.parametrize("rig", [{"calibrated": False}], indirect=True)
+def test_calibrate_trajectory_motors_through_the_node(rig: Rig) -> None:
+    client = rig.client()
+    wait_state(client)
+    refused = client.move([0.0, 1.0, 0.0, 0.0, 0.0])
+    assert refused.status == "failed" and "NotCalibrated" in (refused.error or "")
+    assert client.calibrate(timeout=30).ok
+    assert all(rig.emu.snapshot().calibrated)
+    assert client.move([0.0, 1.0, 0.0, 0.0, 0.0]).ok
+    result = client.trajectory([0.5, 1.0], [[0.1, 1.1, 0.1, 0.0, 0.0], [0.2, 1.0, 0.0, 0.1, 0.0]])
+    assert result.ok, result
+    assert abs(rig.emu.snapshot().joints[3] - 0.1) < 0.01
+    bad = client.trajectory([1.0, 0.5], [[0.1, 1.1, 0.1, 0.0, 0.0], [0.2, 1.0, 0.0, 0.1, 0.0]])
+    assert bad.status == "rejected" and "strictly increasing" in (bad.error or "")
+    assert client.motors(on=False).ok and client.motors(on=True).ok
 
 
 @pytest.mark.parametrize("rig", [{"time_scale": 3.0}], indirect=True)
