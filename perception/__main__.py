@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     model.add_argument("--poses", type=Path, help="POSES.json (world_from_camera, OpenCV axes)")
     model.add_argument("--roi", help="X,Y,Z,R: keep points within R (m) of (X,Y,Z)")
     model.add_argument("--out", type=Path, required=True, help="CLOUD.ply")
-    model.add_argument("--dense", choices=METHODS, default="patches", help="dense method")
+    model.add_argument("--dense", choices=METHODS, default=METHODS[0], help="dense method")
     model.add_argument("--debug-dir", type=Path, help="write the sparse model and a picture here")
     args = parser.parse_args(argv)
     try:

@@ -39,7 +39,8 @@ class CleanupOptions:
     """``voxel`` (m, output spacing), ``table_distance`` (m, RANSAC inlier band; points
     closer than ``table_margin`` above the plane are dropped too), ``max_table_tilt`` (rad
     from the up axis for a plane to count as the table), ``outlier_neighbours`` and
-    ``outlier_std`` (statistical outlier removal), ``cluster_eps`` (m, DBSCAN radius),
+    ``outlier_std`` (statistical outlier removal; points with fewer than 6 neighbours
+    within 3 voxels go too), ``cluster_eps`` (m, DBSCAN radius),
     ``up`` (world up)."""
 
     voxel: float = 0.0015
@@ -139,6 +140,7 @@ def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
     pc = _as_o3d(pts, nrm).voxel_down_sample(options.voxel)
     counts["voxels"] = len(pc.points)
     pc, _ = pc.remove_statistical_outlier(options.outlier_neighbours, options.outlier_std)
+    pc, _ = pc.remove_radius_outlier(6, 3 * options.voxel)  # isolated points near the surface
     counts["inliers"] = len(pc.points)
     if len(pc.points) < MIN_POINTS:
         raise CleanupError("nothing is left after outlier removal")

@@ -31,7 +31,10 @@ from scipy.spatial import Delaunay
 from perception.geometry import invert_pose
 from perception.sfm import SparseModel
 
-METHODS = ("patches", "sgbm")
+METHODS = ("sgbm", "patches")
+"""Dense methods; the first is the default, chosen by ``python -m perception.bench``: on the
+rendered objects both are well under 1 mm median error, SGBM covers 98–100 % of the visible
+surface where the paper's patches cover 81–98 % (they stop short of edges and rims)."""
 
 Progress = Callable[[str], None]
 
@@ -41,11 +44,12 @@ class DenseOptions:
     """``method`` (one of :data:`METHODS`), ``neighbours`` (partner views per view),
     ``min_baseline_angle`` (rad; partners closer than this are skipped), ``step`` (px
     between output samples), ``max_edge`` (longest patch edge as a
-    fraction of its distance from the camera: scale-free, 0.04 is 12 mm at 0.3 m), ``max_slant`` (rad,
+    fraction of its distance from the camera: scale-free, 0.04 is 12 mm at 0.3 m),
+    ``max_slant`` (rad,
     largest angle between a patch normal and the line of sight), ``min_ncc`` (photometric
     agreement of a patch), ``sgbm_disparities`` (search range, multiple of 16)."""
 
-    method: str = "patches"
+    method: str = "sgbm"
     neighbours: int = 2
     min_baseline_angle: float = np.radians(5.0)
     step: int = 2
@@ -122,7 +126,8 @@ def patch_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: i
     cos_a = np.einsum("ij,ij->i", normal, to_a) / np.linalg.norm(to_a, axis=1)
     to_b = centre_b - centroid
     cos_b = np.einsum("ij,ij->i", normal, to_b) / np.linalg.norm(to_b, axis=1)
-    good = ((edges <= options.max_edge * np.linalg.norm(to_a, axis=1)) & (length > 1e-12) & (cos_a >= np.cos(options.max_slant))
+    good = ((edges <= options.max_edge * np.linalg.norm(to_a, axis=1)) & (length > 1e-12)
+            & (cos_a >= np.cos(options.max_slant))
             & (cos_b >= np.cos(options.max_slant)))
     if not good.any():
         return None
@@ -210,6 +215,10 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
     min_disp = int(np.floor(low / 16.0) * 16) - 16
     num_disp = int(np.ceil((high - min_disp + 16) / 16.0) * 16)
     block = 5
+    room = size[0] - block - min_disp  # SGBM needs the search range inside the image
+    num_disp = min(num_disp, int(np.floor(room / 16.0) * 16))
+    if num_disp < 16:
+        return None
     matcher = cv2.StereoSGBM_create(minDisparity=min_disp, numDisparities=num_disp,
                                     blockSize=block, P1=8 * block * block, P2=32 * block * block,
                                     uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
@@ -217,8 +226,11 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
     disparity = matcher.compute(left, right).astype(np.float32) / 16.0
     cloud = cv2.reprojectImageTo3D(disparity, q)
     valid = disparity > min_disp
-    smooth = np.where(valid[..., None], cloud, np.nan).astype(np.float32)
-    smooth = cv2.blur(smooth, (7, 7))  # NaN spreads: normals only where the window is valid
+    valid &= np.isfinite(cloud).all(2)
+    weight = cv2.blur(valid.astype(np.float32), (7, 7))
+    smooth = cv2.blur(np.where(valid[..., None], cloud, 0).astype(np.float32), (7, 7))
+    smooth /= np.maximum(weight, 1e-6)[..., None]
+    valid &= weight > 0.999  # normals only where the whole window holds valid points
     du = np.gradient(smooth, axis=1)
     dv = np.gradient(smooth, axis=0)
     normal = np.cross(du, dv)

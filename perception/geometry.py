@@ -157,5 +157,6 @@ def perturb_poses(poses: NDArray[np.float64], position_sigma: float, angle_sigma
     out = np.array(poses, dtype=np.float64, copy=True)
     for pose in out:
         pose[:3, 3] += rng.normal(0.0, position_sigma, 3)
-        pose[:3, :3] = rotation_about(rng.normal(size=3), rng.normal(0.0, angle_sigma)) @ pose[:3, :3]
+        turn = rotation_about(rng.normal(size=3), rng.normal(0.0, angle_sigma))
+        pose[:3, :3] = turn @ pose[:3, :3]
     return out

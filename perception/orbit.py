@@ -93,14 +93,12 @@ def neighbour_angles(poses: NDArray[np.float64], target: ArrayLike) -> NDArray[n
 
 
 def default_rings(distance: float = 0.30, rings: int = 2, views: int = 0) -> list[Ring]:
-    """The orbit the robot flies by default: ``rings`` elevations between 20° and 50°,
-    ``views`` per ring (0: just enough for 20° spacing), alternate rings offset by half a
-    step so that the views interleave."""
+    """The orbit the robot flies by default: ``rings`` elevations 18° apart centred on 35°
+    (so that a view's neighbour on the next ring, at the same azimuth, is within 20°),
+    ``views`` per ring (0: just enough for 20° spacing within the ring)."""
     if rings < 1:
         raise InputError(f"need at least one ring, got {rings}")
-    elevations = [np.radians(35.0)] if rings == 1 else np.radians(np.linspace(20, 50, rings))
-    out = []
-    for i, e in enumerate(elevations):
-        n = views or views_for_spacing(float(e))
-        out.append(Ring(float(e), distance, n, azimuth_offset=np.pi * (i % 2) / n))
-    return out
+    elevations = np.radians(35.0 + 18.0 * (np.arange(rings) - (rings - 1) / 2))
+    if elevations.max() >= np.radians(85.0) or elevations.min() <= np.radians(-85.0):
+        raise InputError(f"{rings} rings 18° apart do not fit between the poles")
+    return [Ring(float(e), distance, views or views_for_spacing(float(e))) for e in elevations]

@@ -286,7 +286,8 @@ def _triangulate_known(database: Path, image_dir: Path, files: Sequence[str],
     out.mkdir()
     rec = pycolmap.triangulate_points(rec, database, image_dir, out, options=mapping)
     if options.refine_poses and rec.num_points3D() > 0:
-        given = np.array([poses[files.index(rec.image(i).name)][:3, 3] for i in rec.reg_image_ids()])
+        given = np.array([poses[files.index(rec.image(i).name)][:3, 3]
+                          for i in rec.reg_image_ids()])
         ba = pycolmap.BundleAdjustmentOptions()
         ba.refine_focal_length = False
         ba.refine_principal_point = False
@@ -306,7 +307,8 @@ def _map_unknown(database: Path, image_dir: Path, root: Path, poses: NDArray[np.
                  ) -> tuple[pycolmap.Reconstruction, bool]:
     out = root / "mapped"
     out.mkdir()
-    models = pycolmap.incremental_mapping(database, image_dir, out, options=_mapper_options(options))
+    models = pycolmap.incremental_mapping(database, image_dir, out,
+                                          options=_mapper_options(options))
     if not models:
         raise ReconstructionError("no-overlap", "images do not overlap: incremental mapping "
                                   "found no initial pair")

@@ -55,7 +55,7 @@ class ObjectMesh:
         areas = self.face_areas()
         keep = np.ones(len(areas), bool)
         if min_z is not None:
-            keep = self.vertices[self.faces].max(axis=(1, 2)) > min_z
+            keep = self.vertices[self.faces][..., 2].max(axis=1) > min_z
         weights = np.where(keep, areas, 0.0)
         rng = np.random.default_rng(seed)
         face = rng.choice(len(areas), size=count, p=weights / weights.sum())
@@ -122,7 +122,8 @@ def box_mesh(size_x: float, size_y: float, size_z: float, name: str = "box",
             u_axis[(axis + 1) % 3] = 1.0
             v_axis = np.cross(n, u_axis)
             corners = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], float)
-            verts = centre + n * h[axis] + (corners[:, :1] * u_axis * h + corners[:, 1:] * v_axis * h)
+            verts = (centre + n * h[axis] + corners[:, :1] * u_axis * h
+                     + corners[:, 1:] * v_axis * h)
             uv = (corners + 1) / 2
             builder.add(verts, _grid_faces(2, 2), uv)
     return builder.build(name)
@@ -140,7 +141,8 @@ def revolved_mesh(profile: NDArray[np.float64], name: str, segments: int = 96,
     profile = np.asarray(profile, dtype=np.float64)
     angles = np.linspace(0.0, 2 * np.pi, segments + 1)
     r, z = profile[:, 0][:, None], profile[:, 1][:, None]
-    verts = np.stack([r * np.cos(angles), r * np.sin(angles), np.broadcast_to(z, (len(r), segments + 1))], -1)
+    verts = np.stack([r * np.cos(angles), r * np.sin(angles),
+                      np.broadcast_to(z, (len(r), segments + 1))], -1)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(profile, axis=0), axis=1))])
     u, v = np.meshgrid(angles / (2 * np.pi), arc / arc[-1])
     faces = _grid_faces(len(profile), segments + 1)
