@@ -288,8 +288,12 @@ class Katana:
         with self._command_lock:
             self._stop.clear()
             start = self.read_encoders()
-            for sid, enc in targets.items():
-                self._set(sid, p.MOTOR_ON, enc, what="move", motion=True)
+            try:
+                for sid, enc in targets.items():
+                    self._set(sid, p.MOTOR_ON, enc, what="move", motion=True)
+            except KatanaError:
+                self._abort_motion()  # motors already started must not go on alone
+                raise
         if wait:
             if timeout is None:
                 ticks = max(abs(e - start[s - 1]) for s, e in targets.items())
@@ -354,10 +358,17 @@ class Katana:
             except KatanaError:
                 try:
                     self._set(0, p.CLEAR_MOVEBUFFER, 0, what="clear move buffers")
-                    self.stop()
                 except KatanaError as e:
                     log.error("could not clear the move buffers after a failed upload: %s", e)
+                self._abort_motion()
                 raise
+
+    def _abort_motion(self) -> None:
+        """Best-effort stop after a failed command sequence (the original error wins)."""
+        try:
+            self.stop()
+        except KatanaError as e:
+            log.error("could not stop the arm after a failed command: %s", e)
 
     def wait_for(
         self,

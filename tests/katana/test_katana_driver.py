@@ -250,3 +250,12 @@ def test_failed_segment_upload_is_not_retried_and_clears_the_buffers(emulated_ar
         arm.follow_trajectory([0.5, 1.0], [Q + 0.05, Q + 0.1])
     assert len(seen) == 1  # a repeated H would replay the segment
     assert emu._hbuf == [] and not settle(arm).moving
+
+
+def test_a_refusal_midway_stops_the_motors_already_started(emulated_arm) -> None:
+    arm, emu = emulated_arm(time_scale=1.0)
+    emu.motors[2].calibrated = False  # motor 3 refuses, motors 1 and 2 were already sent
+    with pytest.raises(NotCalibrated, match="move"):
+        arm.move_joints([2.0, 0.5, 0.0, 0.0, 0.0])
+    settled = settle(arm)
+    assert abs(settled.encoders[0] - MODEL.encoders_from_joints([2.0, 0.5, 0, 0, 0])[0]) > 1000
