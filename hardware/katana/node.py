@@ -287,20 +287,11 @@ class ArmNode:
             return
         with self._active_lock:
             busy = self._active
-            if busy is None and name in MOTION and not self._heartbeat_fresh():
-                problem: str | None = (
-                    f"command link silent: no heartbeat on "
-                    f"{self.keys.heartbeat} within "
-                    f"{self.config.heartbeat_timeout} s"
-                )
-            elif busy is not None:
-                problem = f"busy with {busy[1]} {busy[0]}"
-            else:
-                problem = None
+            if busy is None:
                 self._active = (rid, name)
                 self._abort_reason = None
-        if problem:
-            self._reply(query, rid, name, "rejected", problem, ok=False)
+        if busy is not None:
+            self._reply(query, rid, name, "rejected", f"busy with {busy[1]} {busy[0]}", ok=False)
             return
         self._spawn(self._execute, query, rid, name, action, True)
 
@@ -353,7 +344,14 @@ class ArmNode:
         t0 = time.monotonic()
         status, error, ok = "succeeded", None, True
         try:
+            if name in MOTION and not self._await_heartbeat():
+                raise BadRequest(
+                    f"command link silent: no heartbeat on {self.keys.heartbeat} within "
+                    f"{self.config.heartbeat_timeout} s"
+                )
             action()
+        except BadRequest as e:
+            status, error, ok = "rejected", str(e), False
         except MoveAborted as e:
             status, error = "stopped", self._abort_reason or str(e)
         except TargetOutOfRange as e:
@@ -430,6 +428,16 @@ class ArmNode:
                 self._hb_seq[client] = seq
                 self._hb_last = time.monotonic()
                 self._hb_armed = True
+
+    def _await_heartbeat(self) -> bool:
+        """Whether the command link is alive: a fresh heartbeat now or within one
+        timeout (a command may overtake its client's first heartbeat)."""
+        deadline = time.monotonic() + self.config.heartbeat_timeout
+        while not self._heartbeat_fresh():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
 
     def _heartbeat_fresh(self) -> bool:
         if self.config.heartbeat_timeout <= 0:
