@@ -34,9 +34,13 @@ def _parser() -> OneLineParser:
                    metavar="GX,GY,GZ", help="gravity direction in the cloud frame (default 0,0,-1)")
     p.add_argument("--table", type=finite_float, default=None, metavar="Z",
                    help="support plane z = Z (m) that no part of the hand may cross")
-    p.add_argument("--config", default=None, metavar="FILE.toml", help="hand and planner parameters")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="hand and planner parameters")
     p.add_argument("--render", default=None, metavar="OUT.png",
                    help="draw the voxel model and the best grasps to a PNG")
+    p.add_argument("--arm-base", type=float_list(4, "--arm-base"), default=None,
+                   metavar="X,Y,Z,YAW",
+                   help="the Katana's base frame in the cloud frame (m, rad): adds F3, its reach")
     p.add_argument("--exhaustive", action="store_true",
                    help="check every candidate (counts all feasible ones; slower)")
     return parser
@@ -74,8 +78,13 @@ def main(argv: list[str] | None = None) -> int:
         cloud = read_ply(args.cloud)
     except (CloudError, ConfigError) as exc:
         fail(PROG, str(exc))
+    reach = None
+    if args.arm_base is not None:
+        from hardware.katana.reach import KatanaReach, base_pose
+
+        reach = KatanaReach(base_pose(*args.arm_base))
     result = plan(cloud, config, gravity=args.gravity, table=args.table, top=args.top,
-                  exhaustive=args.exhaustive)
+                  reach=reach, exhaustive=args.exhaustive)
     if args.render:
         from grasp.render import render_plan
 

@@ -49,7 +49,9 @@ def _boxes(width: Array, config: PlannerConfig, margin: float) -> Array:
     return np.stack([np.stack([np.stack(lo, -1), np.stack(hi, -1)], 1) for lo, hi in boxes], 1)
 
 
-def below_table(poses: Array, width: Array, table: float, config: PlannerConfig) -> NDArray[np.bool_]:
+def below_table(
+    poses: Array, width: Array, table: float, config: PlannerConfig
+) -> NDArray[np.bool_]:
     """True where a corner of the hand (exact geometry, no margin) lies below the table."""
     boxes = _boxes(width, config, 0.0)
     sel = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])

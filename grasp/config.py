@@ -73,6 +73,9 @@ class PlannerConfig:
     rotation_step: float = math.radians(15.0)
     axis_gravity_tolerance: float = math.radians(5.0)
     dedupe_angle: float = math.radians(15.0)
+    arm_axis_snap: float = math.radians(10.0)
+    """With a 5-DOF arm: a closing axis this close to the normal of the arm's approach plane
+    is turned onto it, so that the arm can approach it from every side."""
     w1: float = 1.0
     w2: float = 1.0
     w3: float = 1.0
@@ -91,7 +94,7 @@ class PlannerConfig:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"planner.{name} must be a positive number, got {value!r}")
         for name in ("moment_threshold", "w1", "w2", "w3", "table_clearance",
-                     "axis_gravity_tolerance", "dedupe_angle"):
+                     "axis_gravity_tolerance", "dedupe_angle", "arm_axis_snap"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"planner.{name} must be a number ≥ 0, got {value!r}")

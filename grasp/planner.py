@@ -16,13 +16,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp.balance import gravity_balance
+from grasp.candidates import Candidates, make_candidates
 from grasp.cloud import CloudError, OrientedCloud
 from grasp.collision import hand_collides
 from grasp.config import PlannerConfig
-from grasp.contact import ContactResult, PairTable, Reject, evaluate_contacts, pair_table
-from grasp.frames import grasp_poses, reference_axes
+from grasp.contact import Reject
+from grasp.frames import grasp_poses
 from grasp.model import VoxelModel, build_model
-from grasp.reach import ReachTerm, plane_angles
+from grasp.reach import ReachTerm
 
 Array = NDArray[np.float64]
 
@@ -83,114 +84,11 @@ class PlanResult:
         }
 
 
-@dataclass(frozen=True, eq=False)
-class Candidates:
-    """Flat candidate arrays: P1 (index into the model's surface voxels) and rotation."""
-
-    p1: NDArray[np.int64]
-    angle: Array
-    f1: Array
-    width: Array
-    contacts: NDArray[np.int64]
-    reject: NDArray[np.int8]
-
-
 def _unit_gravity(gravity: ArrayLike) -> Array:
     g = np.asarray(gravity, dtype=np.float64).reshape(-1)
     if g.shape != (3,) or not np.isfinite(g).all() or np.linalg.norm(g) < 1e-12:
         raise CloudError(f"gravity must be a finite, non-zero 3-vector, got {gravity!r}")
     return g / np.linalg.norm(g)
-
-
-def _footprint_radius(config: PlannerConfig) -> float:
-    return math.hypot(0.5 * config.hand.pad_width, 0.5 * config.hand.pad_length)
-
-
-def _grid_candidates(
-    pairs: PairTable, normals: Array, x: Array, config: PlannerConfig
-) -> Candidates:
-    """Every surface voxel × every rotation step. The pad rectangle is symmetric, so the
-    contact term at θ + π equals that at θ: half the rotations are evaluated."""
-    count = config.rotations
-    angles = np.arange(count) * (2 * np.pi / count)
-    half = count // 2 if count % 2 == 0 else count
-    res = evaluate_contacts(
-        pairs, normals, x, np.cos(angles[:half])[:, None], np.sin(angles[:half])[:, None], config
-    )
-    if half != count:
-        res = ContactResult(*(np.concatenate([v, v]) for v in
-                              (res.f1, res.width, res.contacts, res.reject)))
-    groups = x.shape[0]
-    return Candidates(
-        p1=np.tile(np.arange(groups), count),
-        angle=np.repeat(angles, groups),
-        f1=res.f1.reshape(-1), width=res.width.reshape(-1),
-        contacts=res.contacts.reshape(-1), reject=res.reject.reshape(-1),
-    )
-
-
-def _explicit_candidates(
-    pairs: PairTable, normals: Array, x: Array, p1: NDArray[np.int64], angle: Array,
-    config: PlannerConfig,
-) -> Candidates:
-    """Given (P1, rotation) candidates: expand each P1's pair rows once per candidate."""
-    sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
-    rows = np.concatenate([np.arange(pairs.group_start[p], pairs.group_start[p] + sizes[p])
-                           for p in p1]) if len(p1) else np.zeros(0, dtype=np.int64)
-    counts = sizes[p1]
-    cand_of_row = np.repeat(np.arange(len(p1)), counts)
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    table = PairTable(start, cand_of_row, pairs.voxel[rows], pairs.a[rows], pairs.b[rows],
-                      pairs.d[rows])
-    row_angle = angle[cand_of_row]
-    res = evaluate_contacts(table, normals, x[p1], np.cos(row_angle)[None, :],
-                            np.sin(row_angle)[None, :], config)
-    return Candidates(p1, angle, res.f1[0], res.width[0], res.contacts[0], res.reject[0])
-
-
-def _constrained_candidates(
-    pairs: PairTable, model: VoxelModel, x: Array, z0: Array, y0: Array,
-    reach: ReachTerm, config: PlannerConfig,
-) -> Candidates:
-    """The rotations whose approach lies in the arm's plane V through the grasp origin.
-
-    V depends on the origin, which depends on the width found at that rotation: iterate
-    (rotation from the origin, width from the rotation) until the width no longer changes.
-    """
-    plane = reach.constraint
-    assert plane is not None
-    centres = model.surface_centres
-    n = len(centres)
-    p1 = np.repeat(np.arange(n), 2)
-    side = np.tile([0, 1], n)
-    origin = centres[p1].copy()
-    width = np.zeros(len(p1))
-    free = np.zeros(len(p1), dtype=bool)
-    for _ in range(4):
-        normal, defined = plane.normals(origin)
-        angles, specific = plane_angles(x[p1], z0[p1], y0[p1], normal)
-        angle = angles[np.arange(len(p1)), side]
-        free = ~(specific & defined)
-        cand = _explicit_candidates(pairs, model.surface_normals, x, p1, angle, config)
-        new_width = np.nan_to_num(cand.width, nan=0.0)
-        settled = np.allclose(new_width, width, atol=1e-12)
-        width = new_width
-        origin = centres[p1] + 0.5 * width[:, None] * x[p1]
-        if settled:
-            break
-    keep = ~free
-    fixed = Candidates(p1[keep], cand.angle[keep], cand.f1[keep], cand.width[keep],
-                       cand.contacts[keep], cand.reject[keep])
-    loose = np.unique(p1[free])
-    if loose.size == 0:
-        return fixed
-    # x ⟂ V: every approach about x lies in V, so all the rotation steps qualify.
-    count = config.rotations
-    steps = np.arange(count) * (2 * np.pi / count)
-    grid = _explicit_candidates(pairs, model.surface_normals, x, np.repeat(loose, count),
-                                np.tile(steps, loose.size), config)
-    return Candidates(*(np.concatenate([getattr(fixed, f), getattr(grid, f)]) for f in
-                        ("p1", "angle", "f1", "width", "contacts", "reject")))
 
 
 def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: float,
@@ -215,70 +113,13 @@ def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: f
 def _reason(rejected: dict[str, int], candidates: int, config: PlannerConfig) -> str:
     if candidates == 0:
         return "no candidate: the model has no surface voxels"
+    if rejected.get("unreachable"):
+        return (f"out of the arm's reach: all {rejected['unreachable']} grasps that pass the "
+                f"contact, balance and collision checks fail the inverse kinematics")
     parts = [f"{name.replace('_', ' ')}: {n}" for name, n in rejected.items() if n]
     return (f"no feasible grasp among {candidates} candidates "
             f"(max opening {config.hand.max_opening * 1000:.0f} mm; rejected — "
             + "; ".join(parts) + ")")
-
-
-def _prefilter(pairs: PairTable, config: PlannerConfig) -> tuple[NDArray[np.int8], PairTable]:
-    """Reject, for every rotation at once, the P1s that fail F1 whatever the rotation.
-
-    A voxel within the pad rectangle's inscribed circle is in the footprint at every
-    rotation: if one lies behind finger 1 or beyond the opening, the P1 is out. Returns the
-    per-group reject code and the table restricted to the surviving groups (renumbered).
-    """
-    hand, delta = config.hand, config.contact_threshold
-    inner = min(hand.pad_width, hand.pad_length) / 2
-    always = pairs.a**2 + pairs.b**2 <= inner * inner
-    groups = len(pairs.group_start)
-    behind = np.zeros(groups, dtype=bool)
-    wide = np.zeros(groups, dtype=bool)
-    behind[pairs.group[always & (pairs.d < -delta)]] = True
-    wide[pairs.group[always & (pairs.d > hand.max_opening + 1e-9)]] = True
-    code = np.zeros(groups, dtype=np.int8)
-    code[wide] = Reject.TOO_WIDE
-    code[behind] = Reject.FINGER1_COLLIDES
-    keep_row = code[pairs.group] == Reject.NONE
-    survivors = np.flatnonzero(code == Reject.NONE)
-    renumber = np.full(groups, -1, dtype=np.int64)
-    renumber[survivors] = np.arange(survivors.size)
-    group = renumber[pairs.group[keep_row]]
-    start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if group.size else group
-    sub = PairTable(start, group, pairs.voxel[keep_row], pairs.a[keep_row], pairs.b[keep_row],
-                    pairs.d[keep_row])
-    return code, sub
-
-
-def _candidates(
-    model: VoxelModel, x: Array, z0: Array, y0: Array, reach: ReachTerm | None,
-    config: PlannerConfig,
-) -> Candidates:
-    """All (P1, rotation) candidates with F1, P1 indexing the model's surface voxels."""
-    centres, normals = model.surface_centres, model.surface_normals
-    pairs = pair_table(centres, np.arange(len(centres)), x, z0, y0, _footprint_radius(config))
-    code, sub = _prefilter(pairs, config)
-    live = np.flatnonzero(code == Reject.NONE)
-    if live.size == 0:
-        cand = Candidates(*(np.zeros(0, dtype=t) for t in
-                            (np.int64, np.float64, np.float64, np.float64, np.int64, np.int8)))
-    elif reach is not None and reach.constraint is not None:
-        sub_model = VoxelModel(model.voxel_size, model.oriented_points, model.thinned_points,
-                               centres[live], normals[live], model.solid_centres, model.timing)
-        cand = _constrained_candidates(sub, sub_model, x[live], z0[live], y0[live], reach, config)
-    else:
-        cand = _grid_candidates(sub, normals, x[live], config)
-    dead = np.flatnonzero(code != Reject.NONE)
-    per_p1 = config.rotations if reach is None or reach.constraint is None else 2
-    return Candidates(
-        p1=np.concatenate([live[cand.p1], np.repeat(dead, per_p1)]),
-        angle=np.concatenate([cand.angle, np.tile(np.arange(per_p1) * (2 * np.pi / per_p1),
-                                                  dead.size)]),
-        f1=np.concatenate([cand.f1, np.full(dead.size * per_p1, np.inf)]),
-        width=np.concatenate([cand.width, np.full(dead.size * per_p1, np.nan)]),
-        contacts=np.concatenate([cand.contacts, np.zeros(dead.size * per_p1, dtype=np.int64)]),
-        reject=np.concatenate([cand.reject, np.repeat(code[dead], per_p1)]),
-    )
 
 
 def plan(
@@ -316,27 +157,26 @@ def plan(
     t_model = time.perf_counter()
 
     centres = model.surface_centres
-    x = -model.surface_normals
-    z0, y0 = reference_axes(x, g)
-    cand = _candidates(model, x, z0, y0, reach, config)
+    plane = reach.constraint if reach is not None else None
+    frames, cand = make_candidates(centres, model.surface_normals, g, plane, config)
     t_f1 = time.perf_counter()
 
     reject = cand.reject.copy()
     alive = reject == Reject.NONE
-    moment = np.full(len(centres), np.nan)
-    f2_p = np.full(len(centres), np.inf)
-    used = np.unique(cand.p1[alive])
+    moment = np.full(len(frames), np.nan)
+    f2_frame = np.full(len(frames), np.inf)
+    used = np.unique(cand.frame[alive])
     if used.size:
-        moment[used], f2_p[used] = gravity_balance(centres[used], x[used], model.solid_centres,
-                                                   g, config)
-    f2 = f2_p[cand.p1]
+        moment[used], f2_frame[used] = gravity_balance(
+            centres[frames.p1[used]], frames.x[used], model.solid_centres, g, config)
+    f2 = f2_frame[cand.frame]
     reject[alive & ~np.isfinite(f2)] = Reject.UNBALANCED
     alive = np.flatnonzero(reject == Reject.NONE)
     t_f2 = time.perf_counter()
 
     base = config.w1 * cand.f1[alive] + config.w2 * f2[alive]
-    m_alive = moment[cand.p1[alive]]
-    order = alive[np.lexsort((cand.angle[alive], cand.p1[alive], m_alive,
+    m_alive = moment[cand.frame[alive]]
+    order = alive[np.lexsort((cand.angle[alive], cand.frame[alive], m_alive,
                               -cand.contacts[alive], base))]
     bound = (config.w1 * cand.f1 + config.w2 * f2)  # lower bound of F before F3
     found_idx: list[NDArray[np.int64]] = []
@@ -348,9 +188,10 @@ def plan(
     for lo in range(0, len(order), batch):
         idx = order[lo:lo + batch]
         evaluated += len(idx)
-        p1 = cand.p1[idx]
+        f = cand.frame[idx]
         t0 = time.perf_counter()
-        poses = grasp_poses(centres[p1], x[p1], z0[p1], y0[p1], cand.angle[idx], cand.width[idx])
+        poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
+                            cand.angle[idx], cand.width[idx])
         hits = hand_collides(poses, cand.width[idx], model.solid_centres, table, config)
         reject[idx[hits]] = Reject.HAND_COLLIDES
         idx, poses = idx[~hits], poses[~hits]
@@ -393,8 +234,8 @@ def plan(
             pose=poses[k], width=float(cand.width[idx[k]]), contacts=int(cand.contacts[idx[k]]),
             f1=float(cand.f1[idx[k]]), f2=float(f2[idx[k]]),
             f3=float(f3[k]) if reach is not None else None,
-            score=float(score[k]), moment=float(moment[cand.p1[idx[k]]]),
-            contact_point=centres[cand.p1[idx[k]]].copy(),
+            score=float(score[k]), moment=float(moment[cand.frame[idx[k]]]),
+            contact_point=centres[frames.p1[cand.frame[idx[k]]]].copy(),
             approach_angle=float(cand.angle[idx[k]]),
         )
         for k in kept
@@ -402,7 +243,7 @@ def plan(
     t_end = time.perf_counter()
 
     rejected = {r.name.lower(): int((reject == r).sum()) for r in Reject if r != Reject.NONE}
-    candidates = len(cand.p1)
+    candidates = len(cand.frame)
     timing = {
         "total_s": t_end - t_start, **model.timing, "model_s": t_model - t_start,
         "contact_s": t_f1 - t_model, "balance_s": t_f2 - t_f1, "collision_s": t_col,
@@ -417,6 +258,6 @@ def plan(
 
 
 def _rank(idx: NDArray[np.int64], score: Array, cand: Candidates, moment: Array) -> NDArray:
-    """Positions into ``idx``, best first: F, then more contacts, smaller M, then P1, θ."""
-    return np.lexsort((cand.angle[idx], cand.p1[idx], moment[cand.p1[idx]],
+    """Positions into ``idx``, best first: F, then more contacts, smaller M, then frame, θ."""
+    return np.lexsort((cand.angle[idx], cand.frame[idx], moment[cand.frame[idx]],
                        -cand.contacts[idx], score))

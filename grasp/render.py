@@ -91,7 +91,8 @@ def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int =
         ax.set_ylabel("y mm")
         ax.set_zlabel("z mm")
     best = result.grasps[0] if result.grasps else None
-    title = (f"{model.voxels} surface voxels, {result.feasible} feasible; best F = {best.score:.3g} "
+    title = (f"{model.voxels} surface voxels, {result.feasible} feasible; "
+             f"best F = {best.score:.3g} "
              f"(S = {best.contacts}, width {best.width * mm:.1f} mm)" if best
              else f"no feasible grasp: {result.reason}")
     fig.suptitle(title, fontsize=10)

@@ -85,7 +85,8 @@ def _double_layer(ijk: NDArray[np.int64], normals: NDArray[np.float64],
     key = np.ravel_multi_index((ijk - lo).T, dims)  # sorted: ijk comes from np.unique
     inner = np.ravel_multi_index((ijk - step - lo).T, dims, mode="clip")
     pos = np.minimum(np.searchsorted(key, inner), len(key) - 1)
-    paired = (key[pos] == inner) & (np.einsum("ij,ij->i", normals, normals[pos]) > np.cos(np.pi / 4))
+    alike = np.einsum("ij,ij->i", normals, normals[pos]) > np.cos(np.pi / 4)
+    paired = (key[pos] == inner) & alike
     outer_idx, inner_idx = np.flatnonzero(paired), pos[paired]
     outer_loses = votes[outer_idx] < votes[inner_idx]
     drop = np.zeros(len(ijk), dtype=bool)

@@ -28,6 +28,9 @@ PAPER_TIME_S = {"box": 3.25, "notched-box": None, "ellipsoid": 0.97, "sphere": 0
                 "cylinders": 1.53}
 PAPER_VOXELS = {"box": 515, "notched-box": None, "ellipsoid": 107, "sphere": 77, "cylinders": 264}
 TABLE = 0.0  # the shapes stand on z = 0
+PAPER_ARM_BASE = (-0.200, 0.0, 0.2015, 0.0)
+"""The paper's setting: the Katana on the table, the object 200 mm in front of its base axis
+(base frame at the shoulder, 0.2015 m above the table)."""
 
 
 def pin_one_core() -> None:
@@ -60,14 +63,22 @@ def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
         result, seconds = timed_plan(cloud, repeats, table=TABLE)
         full = plan(cloud, table=TABLE, exhaustive=True)
         best = result.grasps[0].to_json() if result.grasps else None
+        with_arm, arm_seconds = timed_plan(cloud, repeats, table=TABLE, reach=_paper_arm())
         rows.append({
             "model": name, "oriented_points": len(cloud), "voxels": result.model.voxels,
             "solid_voxels": result.model.solid_voxels, "candidates": result.candidates,
             "feasible": full.feasible, "time_s": seconds, "paper_time_s": paper,
             "paper_voxels": PAPER_VOXELS[name], "speedup": paper / seconds if paper else None,
-            "best": best,
+            "best": best, "time_arm_s": arm_seconds, "arm_ratio": arm_seconds / seconds,
+            "grasps_with_arm": len(with_arm.grasps),
         })
     return rows
+
+
+def _paper_arm():
+    from hardware.katana.reach import KatanaReach, base_pose
+
+    return KatanaReach(base_pose(*PAPER_ARM_BASE))
 
 
 def top_profile(result: PlanResult, gravity=(0.0, 0.0, -1.0), tilt_deg: float = 10.0

@@ -40,7 +40,8 @@ def _plot_profile(data: dict, path: str) -> None:
 
 def _print_table1(rows: list[dict]) -> None:
     print(f"{'model':<12} {'points':>7} {'voxels':>7} {'(paper)':>7} {'solid':>6} {'cands':>6} "
-          f"{'feasible':>8} {'time ms':>8} {'paper ms':>8} {'speed-up':>8}  best F (S, width)")
+          f"{'feasible':>8} {'time ms':>8} {'paper ms':>8} {'speed-up':>8} {'arm ×':>6}  "
+          f"best F (S, width)")
     for r in rows:
         paper = f"{r['paper_time_s'] * 1000:.0f}" if r["paper_time_s"] else "—"
         speed = f"{r['speedup']:.0f}×" if r["speedup"] else "—"
@@ -49,7 +50,7 @@ def _print_table1(rows: list[dict]) -> None:
         best = f"{b['F']:.3g} ({b['contacts']}, {b['width'] * 1000:.1f} mm)" if b else "none"
         print(f"{r['model']:<12} {r['oriented_points']:>7} {r['voxels']:>7} {pv:>7} "
               f"{r['solid_voxels']:>6} {r['candidates']:>6} {r['feasible']:>8} "
-              f"{r['time_s'] * 1000:>8.2f} {paper:>8} {speed:>8}  {best}")
+              f"{r['time_s'] * 1000:>8.2f} {paper:>8} {speed:>8} {r['arm_ratio']:>6.2f}  {best}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(asdict(report)))
         else:
             print(f"{report.oriented_points} points → {report.voxels} voxels in "
-                  f"{report.time_s * 1000:.0f} ms; plan's peak allocations {report.peak_mb:.1f} MB, "
+                  f"{report.time_s * 1000:.0f} ms; plan's peak allocations "
+                  f"{report.peak_mb:.1f} MB, "
                   f"process peak RSS {report.max_rss_mb:.0f} MB")
     return 0
 

@@ -12,7 +12,8 @@ PROG = "python -m grasp.shapes"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = OneLineParser(prog=PROG, description="Synthetic oriented clouds of the paper's shapes.")
+    parser = OneLineParser(prog=PROG,
+                           description="Synthetic oriented clouds of the paper's shapes.")
     parser.add_argument("name", choices=SHAPES)
     parser.add_argument("--out", required=True, metavar="FILE.ply")
     parser.add_argument("--noise", choices=("none", "paper"), default="none",

@@ -86,7 +86,8 @@ def test_thinning_keeps_facing_walls_apart():
     yz = rng.uniform(-0.02, 0.02, size=(4000, 2))
     x = np.where(np.arange(4000) % 2 == 0, 0.0, 0.030) + rng.uniform(-0.003, 0.003, 4000)
     thin, _ = thin_shell(np.column_stack([x, yz]), np.tile([1.0, 0, 0], (4000, 1)), 0.005, 0.015)
-    assert ((np.abs(thin[:, 0]) < 0.004).sum() > 20) and ((np.abs(thin[:, 0] - 0.03) < 0.004).sum() > 20)
+    assert (np.abs(thin[:, 0]) < 0.004).sum() > 20
+    assert (np.abs(thin[:, 0] - 0.03) < 0.004).sum() > 20
     assert not ((thin[:, 0] > 0.006) & (thin[:, 0] < 0.024)).any()
 
 

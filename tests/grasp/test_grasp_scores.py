@@ -132,7 +132,6 @@ def test_ranking_is_sorted_and_free_of_finger_swapped_duplicates(box_cloud):
     keys = [(g.score, -g.contacts, g.moment) for g in result.grasps]
     assert keys == sorted(keys)
     cos15 = math.cos(math.radians(15)) + 1e-9  # strictly within 15°
-    swapped = 0
     for i, a in enumerate(result.grasps):
         for b in result.grasps[:i]:
             same = (np.linalg.norm(a.pose[:3, 3] - b.pose[:3, 3]) <= 0.007
@@ -150,7 +149,8 @@ def test_best_first_search_finds_what_the_exhaustive_one_finds(box_cloud):
         full = plan(box_cloud, table=table, top=15, exhaustive=True)
         assert lazy.evaluated < full.evaluated
         assert [g.score for g in lazy.grasps] == [g.score for g in full.grasps]
-        assert all(np.array_equal(a.pose, b.pose) for a, b in zip(lazy.grasps, full.grasps))
+        pairs = zip(lazy.grasps, full.grasps, strict=True)
+        assert all(np.array_equal(a.pose, b.pose) for a, b in pairs)
 
 
 def test_planning_is_deterministic(box_cloud):
