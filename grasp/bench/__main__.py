@@ -38,6 +38,37 @@ def _plot_profile(data: dict, path: str) -> None:
     plt.close(fig)
 
 
+def _demo(out: str) -> None:
+    """The planner's demonstration: Table 1 against the paper, a picture of each shape's
+    best grasps (on the table, with the Katana 200 mm away as in the paper), Fig. 6/7."""
+    from pathlib import Path
+
+    from grasp.bench import PAPER_ARM_BASE, TABLE
+    from grasp.planner import plan
+    from grasp.ply import write_ply
+    from grasp.render import render_plan
+    from grasp.shapes import SHAPES, make_shape
+    from hardware.katana.reach import KatanaReach, base_pose
+
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = table1(3)
+    _print_table1(rows)
+    reach = KatanaReach(base_pose(*PAPER_ARM_BASE))
+    for name in SHAPES:
+        cloud = make_shape(name, noise="paper", seed=1)
+        write_ply(folder / f"{name}.ply", cloud, comment=f"{name}, the paper's noise")
+        for label, kwargs in (("", {}), ("-katana", {"reach": reach})):
+            result = plan(cloud, table=TABLE, **kwargs)
+            path = folder / f"{name}{label}.png"
+            render_plan(result, path, table=TABLE)
+            best = (f"best F = {result.grasps[0].score:.3g}" if result.grasps
+                    else f"none: {result.reason}")
+            progress(f"wrote {path} ({best})")
+    _plot_profile(profile(), str(folder / "profile.png"))
+    progress(f"wrote {folder / 'profile.png'}")
+
+
 def _print_table1(rows: list[dict]) -> None:
     print(f"{'model':<12} {'points':>7} {'voxels':>7} {'(paper)':>7} {'solid':>6} {'cands':>6} "
           f"{'feasible':>8} {'time ms':>8} {'paper ms':>8} {'speed-up':>8} {'arm ×':>6}  "
@@ -66,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     s = sub.add_parser("scaling", help="time against voxels: the box lengthened ×1, ×2, ×4")
     s.add_argument("--json", action="store_true")
+    d = sub.add_parser("demo", help="plan on the paper's shapes: Table 1, pictures, Fig. 6/7")
+    d.add_argument("--out", default="out/demo", metavar="DIR")
     m = sub.add_parser("memory", help="peak memory planning on a 100,000-point cloud")
     m.add_argument("--json", action="store_true")
     m.add_argument("--points", type=int, default=100_000)
@@ -88,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
                     text = " ".join(f"{y * 1000:+.1f}:{'—' if f is None else f'{f:.3g}'}"
                                     for y, f in pts)
                     print(f"{name:<12} {label:<6} {text}")
+    elif args.command == "demo":
+        _demo(args.out)
     elif args.command == "scaling":
         rows = scaling()
         if args.json:
