@@ -34,7 +34,7 @@ from perception.sfm import SparseModel
 METHODS = ("sgbm", "patches")
 """Dense methods; the first is the default, chosen by ``python -m perception.bench``: on the
 rendered objects both are well under 1 mm median error, SGBM covers 98–100 % of the visible
-surface where the paper's patches cover 81–98 % (they stop short of edges and rims)."""
+surface where the paper's patches cover 85–98 % (they stop short of edges and rims)."""
 
 Progress = Callable[[str], None]
 
