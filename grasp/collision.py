@@ -24,40 +24,32 @@ from grasp.config import PlannerConfig
 Array = NDArray[np.float64]
 
 
-def _boxes(width: Array, config: PlannerConfig, margin: float) -> Array:
-    """C×B×2×3 boxes (lower, upper corner) in the grasp frame, grown by ``margin``."""
-    hand, m, delta = config.hand, margin, config.contact_threshold
-    t, hl, hw = hand.finger_thickness, 0.5 * hand.pad_length, 0.5 * hand.pad_width
-    reach = hand.approach_distance
-    opening = np.array([hand.approach_opening(w) for w in width]) if hand.approach_margin \
-        is not None else np.full_like(width, hand.max_opening)
-    half_w, half_o = 0.5 * width, 0.5 * opening
-    one = np.ones_like(width)
-    y0, y1 = -(hw + m) * one, (hw + m) * one
-    zf0, zf1 = -(hl + m) * one, (hl + m) * one
-    zs0 = -(hl + reach + m) * one
-    zp0, zp1 = -(hl + hand.palm_depth + reach + m) * one, (-hl + m) * one
-    xp = (0.5 * hand.palm_width + m) * one
-    recess = min(delta, m) if m > 0 else 0.0
-    boxes = [
-        ((-half_w - t - m, y0, zf0), (-half_w - recess, y1, zf1)),
-        ((half_w + recess, y0, zf0), (half_w + t + m, y1, zf1)),
-        ((-half_o - t - m, y0, zs0), (-half_o + m, y1, zf1)),
-        ((half_o - m, y0, zs0), (half_o + t + m, y1, zf1)),
-        ((-xp, y0, zp0), (xp, y1, zp1)),
-    ]
-    return np.stack([np.stack([np.stack(lo, -1), np.stack(hi, -1)], 1) for lo, hi in boxes], 1)
-
-
 def below_table(
     poses: Array, width: Array, table: float, config: PlannerConfig
 ) -> NDArray[np.bool_]:
-    """True where a corner of the hand (exact geometry, no margin) lies below the table."""
-    boxes = _boxes(width, config, 0.0)
-    sel = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    corners = np.stack([boxes[:, :, sel[:, c], c] for c in range(3)], -1)  # C×B×8×3
-    world_z = poses[:, None, None, 2, 3] + np.einsum("cbnk,ck->cbn", corners, poses[:, 2, :3])
-    return (world_z < table + config.table_clearance - 1e-12).any(axis=(1, 2))
+    """True where some part of the hand (exact geometry, no margin) dips below the table.
+
+    Each part is a box with centre c and half-sizes h in the grasp frame; its lowest point
+    is at height c·r − h·|r| relative to the grasp origin, r being the z-components of the
+    frame's axes. The fingers come in mirrored pairs (±x): the lower one has −|c_x·r_x|.
+    """
+    hand = config.hand
+    t, hw, hl = hand.finger_thickness, 0.5 * hand.pad_width, 0.5 * hand.pad_length
+    reach, depth = hand.approach_distance, hand.palm_depth
+    rx, ry, rz = poses[:, 2, 0], poses[:, 2, 1], poses[:, 2, 2]
+    ax, ay, az = np.abs(rx), np.abs(ry), np.abs(rz)
+    half_open = 0.5 * (np.full_like(width, hand.max_opening) if hand.approach_margin is None
+                       else np.minimum(hand.max_opening, width + hand.approach_margin))
+    parts = (  # (|centre x|, centre z, half x, half z); every part has half y = pad_width/2
+        (0.5 * width + 0.5 * t, 0.0, 0.5 * t, hl),  # closed fingers at the grasp
+        (half_open + 0.5 * t, -0.5 * reach, 0.5 * t, hl + 0.5 * reach),  # open, swept
+        (0.0, -hl - 0.5 * (depth + reach), 0.5 * hand.palm_width, 0.5 * (depth + reach)),
+    )
+    lowest = np.full(len(poses), np.inf)
+    for cx, cz, hx, hz in parts:
+        low = -np.abs(cx * rx) + cz * rz - (hx * ax + hw * ay + hz * az)
+        lowest = np.minimum(lowest, low)
+    return poses[:, 2, 3] + lowest < table + config.table_clearance - 1e-12
 
 
 def hand_collides(
@@ -90,7 +82,7 @@ def hand_collides(
         sl = slice(lo, lo + step)
         rot, origin = poses[sl, :3, :3], poses[sl, :3, 3]
         offset = np.einsum("ck,ckj->cj", origin, rot)[:, :, None]  # origin in hand axes
-        local = np.einsum("ckj,ks->cjs", rot, solid_t) - offset  # C×3×S: x, y, z rows
+        local = (np.einsum("ckj,ks->cjs", rot, solid_t) - offset).astype(np.float32)  # C×3×S
         ax, z = np.abs(local[:, 0]), local[:, 2]
         slab = (np.abs(local[:, 1]) <= y_lim) & (z <= z_lim)
         gap = ax - 0.5 * width[sl, None]  # distance outside a closed pad face

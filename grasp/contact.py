@@ -57,23 +57,48 @@ def pair_table(
     chunk_elements: int = 1 << 21,
 ) -> PairTable:
     """The pairs within in-plane ``radius`` of each P1 (P1 itself included)."""
-    rows: list[tuple[NDArray[np.int64], ...]] = []
-    step = max(1, chunk_elements // max(1, len(centres)))
+    rows: list[tuple[NDArray, ...]] = []
+    n = len(centres)
+    step = max(1, chunk_elements // max(1, n))
     r2 = radius * radius + _EPS
     centres_t = np.ascontiguousarray(centres.T)
     for lo in range(0, len(p1), step):
         sl = slice(lo, lo + step)
         own = centres[p1[sl]]
         # (c_v − c_p)·e_p for each axis e: one matrix product and a per-row offset.
-        a = z0[sl] @ centres_t - np.einsum("pk,pk->p", own, z0[sl])[:, None]
-        b = y0[sl] @ centres_t - np.einsum("pk,pk->p", own, y0[sl])[:, None]
-        g, v = np.nonzero(a * a + b * b <= r2)
-        d = x[sl] @ centres_t - np.einsum("pk,pk->p", own, x[sl])[:, None]
-        rows.append((g + lo, v, a[g, v], b[g, v], d[g, v]))
-    group, voxel = (np.concatenate([r[i] for r in rows]) for i in range(2))
-    a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(2, 5))
+        a = z0[sl] @ centres_t
+        a -= np.einsum("pk,pk->p", own, z0[sl])[:, None]
+        b = y0[sl] @ centres_t
+        b -= np.einsum("pk,pk->p", own, y0[sl])[:, None]
+        flat = np.flatnonzero(a * a + b * b <= r2)
+        d = x[sl] @ centres_t
+        d -= np.einsum("pk,pk->p", own, x[sl])[:, None]
+        rows.append((flat // n + lo, flat % n, a.ravel()[flat], b.ravel()[flat],
+                     d.ravel()[flat]))
+    if len(rows) == 1:
+        group, voxel, a, b, d = rows[0]
+    else:
+        group, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
     start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
     return PairTable(start, group, voxel, a, b, d)
+
+
+def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig
+              ) -> NDArray[np.bool_]:
+    """Which rows lie inside the pad rectangle at each rotation (R×E or 1×E).
+
+    In float32, in place: this is the planner's largest array, and 0.1 µm is plenty.
+    """
+    a32, b32 = a.astype(np.float32)[None, :], b.astype(np.float32)[None, :]
+    c32, s32 = cos.astype(np.float32), sin.astype(np.float32)
+    y = b32 * c32
+    y -= a32 * s32
+    z = a32 * c32
+    z += b32 * s32
+    np.abs(y, out=y)
+    np.abs(z, out=z)
+    tol = 1e-7
+    return (y <= 0.5 * config.hand.pad_width + tol) & (z <= 0.5 * config.hand.pad_length + tol)
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,10 +125,8 @@ def evaluate_contacts(
     shared within a group: one candidate per group). ``x`` holds each group's closing axis.
     """
     hand, delta = config.hand, config.contact_threshold
-    a, b, d = pairs.a[None, :], pairs.b[None, :], pairs.d[None, :]
-    y = b * cos - a * sin
-    z = a * cos + b * sin
-    foot = (np.abs(y) <= 0.5 * hand.pad_width + _EPS) & (np.abs(z) <= 0.5 * hand.pad_length + _EPS)
+    d = pairs.d[None, :]
+    foot = footprint(pairs.a, pairs.b, cos, sin, config)
     start, group = pairs.group_start, pairs.group
     rotations, groups = foot.shape[0], len(start)
     cells = rotations * groups

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from grasp.balance import gravity_balance
 from grasp.candidates import Candidates, make_candidates
 from grasp.cloud import CloudError, OrientedCloud
-from grasp.collision import hand_collides
+from grasp.collision import below_table, hand_collides
 from grasp.config import PlannerConfig
 from grasp.contact import Reject
 from grasp.frames import grasp_poses
@@ -131,7 +131,7 @@ def plan(
     reach: ReachTerm | None = None,
     top: int = 10,
     exhaustive: bool = False,
-    batch: int = 256,
+    batch: int = 512,
 ) -> PlanResult:
     """Rank the grasps on ``cloud``; best first, duplicates removed, at most ``top``.
 
@@ -174,6 +174,16 @@ def plan(
     alive = np.flatnonzero(reject == Reject.NONE)
     t_f2 = time.perf_counter()
 
+    if table is not None and alive.size:
+        # The table test is a few corners a candidate: run it on all of them up front, so
+        # that the best-first search does not spend its object tests on grasps in the table.
+        f = cand.frame[alive]
+        poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
+                            cand.angle[alive], cand.width[alive])
+        low = below_table(poses, cand.width[alive], table, config)
+        reject[alive[low]] = Reject.HAND_COLLIDES
+        alive = alive[~low]
+    t_table = time.perf_counter()
     base = config.w1 * cand.f1[alive] + config.w2 * f2[alive]
     m_alive = moment[cand.frame[alive]]
     order = alive[np.lexsort((cand.angle[alive], cand.frame[alive], m_alive,
@@ -185,14 +195,17 @@ def plan(
     kept: list[int] = []
     t_col = t_reach = 0.0
     evaluated = 0
-    for lo in range(0, len(order), batch):
-        idx = order[lo:lo + batch]
+    lo, size = 0, min(batch, 32)
+    while lo < len(order):
+        idx = order[lo:lo + size]
+        lo += len(idx)
+        size = min(2 * size, batch)  # small first: the best grasps are usually near the top
         evaluated += len(idx)
         f = cand.frame[idx]
         t0 = time.perf_counter()
         poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
                             cand.angle[idx], cand.width[idx])
-        hits = hand_collides(poses, cand.width[idx], model.solid_centres, table, config)
+        hits = hand_collides(poses, cand.width[idx], model.solid_centres, None, config)
         reject[idx[hits]] = Reject.HAND_COLLIDES
         idx, poses = idx[~hits], poses[~hits]
         t1 = time.perf_counter()
@@ -201,7 +214,7 @@ def plan(
             f3 = np.asarray(reach.evaluate(poses), dtype=np.float64)
             if f3.shape != (len(idx),):
                 raise ValueError(f"reach term returned shape {f3.shape}, expected ({len(idx)},)")
-            out = ~(f3 >= 0)  | ~(f3 < np.inf)
+            out = ~(f3 >= 0) | ~(f3 < np.inf)
             reject[idx[out]] = Reject.UNREACHABLE
             idx, poses, f3 = idx[~out], poses[~out], f3[~out]
         t_col += t1 - t0
@@ -209,18 +222,17 @@ def plan(
         found_idx.append(idx)
         found_pose.append(poses)
         found_f3.append(f3)
-        if exhaustive or lo + batch >= len(order):
+        if exhaustive or lo >= len(order):
             continue
         all_idx = np.concatenate(found_idx)
-        all_f3 = np.concatenate(found_f3)
-        score = bound[all_idx] + config.w3 * all_f3
-        rank = _rank(all_idx, score, cand, moment)
-        kept = _dedupe_order(np.concatenate(found_pose), rank, config.voxel_size,
-                             config.dedupe_angle, top)
+        score = bound[all_idx] + config.w3 * np.concatenate(found_f3)
+        kept = _dedupe_order(np.concatenate(found_pose), _rank(all_idx, score, cand, moment),
+                             config.voxel_size, config.dedupe_angle, top)
         if len(kept) == top:
-            nxt = order[lo + batch]
-            worst = all_idx[kept[-1]]
-            if (score[kept[-1]], -cand.contacts[worst]) < (bound[nxt], -cand.contacts[nxt]):
+            # Every untested candidate ranks at or after the next one (F3 ≥ 0): stop when
+            # the worst kept grasp ranks strictly before it.
+            nxt, worst = order[lo], all_idx[kept[-1]]
+            if _key(score[kept[-1]], worst, cand, moment) < _key(bound[nxt], nxt, cand, moment):
                 break
     t_rank0 = time.perf_counter()
     idx = np.concatenate(found_idx) if found_idx else np.zeros(0, dtype=np.int64)
@@ -246,7 +258,8 @@ def plan(
     candidates = len(cand.frame)
     timing = {
         "total_s": t_end - t_start, **model.timing, "model_s": t_model - t_start,
-        "contact_s": t_f1 - t_model, "balance_s": t_f2 - t_f1, "collision_s": t_col,
+        "contact_s": t_f1 - t_model, "balance_s": t_f2 - t_f1,
+        "collision_s": t_table - t_f2 + t_col,
         "reach_s": t_reach, "rank_s": t_end - t_rank0,
     }
     complete = exhaustive or evaluated == len(order)
@@ -255,6 +268,11 @@ def plan(
         evaluated=evaluated, exhaustive=complete, rejected=rejected,
         reason=None if grasps else _reason(rejected, candidates, config), timing=timing,
     )
+
+
+def _key(score: float, i: int, cand: Candidates, moment: Array) -> tuple:
+    """One candidate's ranking key, in the order :func:`_rank` sorts by."""
+    return (score, -cand.contacts[i], moment[cand.frame[i]], cand.frame[i], cand.angle[i])
 
 
 def _rank(idx: NDArray[np.int64], score: Array, cand: Candidates, moment: Array) -> NDArray:

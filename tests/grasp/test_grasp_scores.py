@@ -171,3 +171,30 @@ def test_turning_the_world_turns_the_grasps(box_cloud, box_plan):
     assert any(np.allclose(g.pose[:3, 3], expected, atol=1e-9)
                and np.allclose(g.pose[:3, 2], turn @ best.pose[:3, 2], atol=1e-9)
                for g in same_score)
+
+
+def test_table_test_matches_the_corners_of_every_hand_box():
+    from scipy.spatial.transform import Rotation
+
+    from grasp.collision import below_table
+
+    rng = np.random.default_rng(3)
+    n = 400
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = Rotation.random(n, random_state=4).as_matrix()
+    poses[:, :3, 3] = rng.uniform(-0.05, 0.15, size=(n, 3))
+    width = rng.uniform(0.01, 0.05, size=n)
+    hand = CONFIG.hand
+    t, hw, hl, reach = hand.finger_thickness, hand.pad_width / 2, hand.pad_length / 2, 0.05
+    lowest = np.empty(n)
+    for i in range(n):
+        w, o = width[i] / 2, hand.max_opening / 2
+        boxes = [((-w - t, -w), (-hl, hl)), ((w, w + t), (-hl, hl)),
+                 ((-o - t, -o), (-hl - reach, hl)), ((o, o + t), (-hl - reach, hl)),
+                 ((-hand.palm_width / 2, hand.palm_width / 2),
+                  (-hl - hand.palm_depth - reach, -hl))]
+        zs = [(poses[i] @ [x, y, z, 1.0])[2] for (xs, zr) in boxes for x in xs
+              for y in (-hw, hw) for z in zr]
+        lowest[i] = min(zs)
+    for table in (0.0, 0.05):
+        assert np.array_equal(below_table(poses, width, table, CONFIG), lowest < table - 1e-12)
