@@ -74,23 +74,9 @@ def _rotation_steps(config: PlannerConfig) -> Array:
     return np.arange(config.rotations) * (2 * np.pi / config.rotations)
 
 
-def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig) -> PairTable:
-    return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, footprint_radius(config))
-
-
-def prefilter(pairs: PairTable, config: PlannerConfig) -> NDArray[np.int8]:
-    """Per group, the F1 rejection that holds at every rotation (0 where none).
-
-    A voxel within the pad rectangle's inscribed circle is in the footprint whatever the
-    rotation: one behind finger 1 or beyond the opening rules the frame out at once.
-    """
-    hand, delta = config.hand, config.contact_threshold
-    inner = min(hand.pad_width, hand.pad_length) / 2
-    always = pairs.a**2 + pairs.b**2 <= inner * inner
-    code = np.zeros(len(pairs.group_start), dtype=np.int8)
-    code[pairs.group[always & (pairs.d > hand.max_opening + 1e-9)]] = Reject.TOO_WIDE
-    code[pairs.group[always & (pairs.d < -delta)]] = Reject.FINGER1_COLLIDES
-    return code
+def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig
+                 ) -> tuple[NDArray[np.int8], PairTable]:
+    return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, config)
 
 
 def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
@@ -172,8 +158,7 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     x = -normals
     z0, y0 = reference_axes(x, gravity)
     frames = Frames(np.arange(len(centres)), x, z0, y0)
-    pairs = _frame_pairs(centres, frames, config)
-    code = prefilter(pairs, config)
+    code, sub = _frame_pairs(centres, frames, config)
     live = np.flatnonzero(code == Reject.NONE)
     dead = np.flatnonzero(code != Reject.NONE)
     per_frame = config.rotations if plane is None else 2
@@ -184,7 +169,6 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
                      np.repeat(code[dead], per_frame))
     if live.size == 0:
         return frames, out
-    sub = _subtable(pairs, live)
     if plane is None:
         return frames, out.join(_grid(sub, normals, frames, live, config))
 
@@ -239,14 +223,14 @@ def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlan
         x = np.cos(lean)[:, None] * side + np.sin(lean)[:, None] * (offset / reach[:, None])
         z0, y0 = reference_axes(x, gravity)
         frames = Frames(voxel, x, z0, y0)
-        pairs = _frame_pairs(centres, frames, config)
-        ids = np.arange(len(voxel))
-        cand = _explicit(pairs, normals, frames, ids, ids, theta, config)
-        code = prefilter(pairs, config)
-        reject = np.where(code != Reject.NONE, code, cand.reject).astype(np.int8)
-        cand = Candidates(ids, theta, np.where(reject == Reject.NONE, cand.f1, np.inf),
-                          np.where(reject == Reject.NONE, cand.width, np.nan), cand.contacts,
-                          reject)
+        code, pairs = _frame_pairs(centres, frames, config)
+        live = np.flatnonzero(code == Reject.NONE)
+        found = _explicit(pairs, normals, frames, live, np.arange(live.size), theta[live], config)
+        f1, width_now = np.full(len(voxel), np.inf), np.full(len(voxel), np.nan)
+        contacts, reject = np.zeros(len(voxel), dtype=np.int64), code.copy()
+        f1[live], width_now[live], contacts[live] = found.f1, found.width, found.contacts
+        reject[live] = found.reject
+        cand = Candidates(np.arange(len(voxel)), theta, f1, width_now, contacts, reject)
         new_width = np.nan_to_num(cand.width, nan=0.0)
         settled = np.allclose(new_width, width, rtol=0, atol=1e-10)
         width = new_width

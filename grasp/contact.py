@@ -53,15 +53,25 @@ class PairTable:
 
 
 def pair_table(
-    centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array, radius: float,
-    chunk_elements: int = 1 << 21,
-) -> PairTable:
-    """The pairs within in-plane ``radius`` of each P1 (P1 itself included)."""
+    centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array,
+    config: PlannerConfig, chunk_elements: int = 1 << 21,
+) -> tuple[NDArray[np.int8], PairTable]:
+    """Per P1, the rejection that holds at every rotation, and the pair rows of the others.
+
+    Rows are the voxels within the pad rectangle's circumscribed circle (in-plane) of each
+    P1, P1 itself included; the surviving P1s are the table's groups, in order. A voxel
+    within the *inscribed* circle is in the footprint whatever the rotation: one behind
+    finger 1 or beyond the opening rules its P1 out at once, before any row is kept.
+    """
+    hand, delta = config.hand, config.contact_threshold
+    r2 = (0.5 * hand.pad_width) ** 2 + (0.5 * hand.pad_length) ** 2 + _EPS
+    inner2 = min(hand.pad_width, hand.pad_length) ** 2 / 4
+    code = np.zeros(len(p1), dtype=np.int8)
     rows: list[tuple[NDArray, ...]] = []
     n = len(centres)
     step = max(1, chunk_elements // max(1, n))
-    r2 = radius * radius + _EPS
     centres_t = np.ascontiguousarray(centres.T)
+    kept = 0
     for lo in range(0, len(p1), step):
         sl = slice(lo, lo + step)
         own = centres[p1[sl]]
@@ -70,17 +80,24 @@ def pair_table(
         a -= np.einsum("pk,pk->p", own, z0[sl])[:, None]
         b = y0[sl] @ centres_t
         b -= np.einsum("pk,pk->p", own, y0[sl])[:, None]
-        flat = np.flatnonzero(a * a + b * b <= r2)
         d = x[sl] @ centres_t
         d -= np.einsum("pk,pk->p", own, x[sl])[:, None]
-        rows.append((flat // n + lo, flat % n, a.ravel()[flat], b.ravel()[flat],
-                     d.ravel()[flat]))
+        rho2 = a * a + b * b
+        inner = rho2 <= inner2
+        chunk = code[sl]
+        chunk[(inner & (d > hand.max_opening + 1e-9)).any(axis=1)] = Reject.TOO_WIDE
+        chunk[(inner & (d < -delta)).any(axis=1)] = Reject.FINGER1_COLLIDES
+        live = np.flatnonzero(chunk == Reject.NONE)
+        flat = np.flatnonzero(rho2[live] <= r2)
+        g, v = live[flat // n], flat % n
+        rows.append((np.searchsorted(live, g) + kept, v, a[g, v], b[g, v], d[g, v]))
+        kept += live.size
     if len(rows) == 1:
         group, voxel, a, b, d = rows[0]
     else:
         group, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
-    start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-    return PairTable(start, group, voxel, a, b, d)
+    start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if group.size else group
+    return code, PairTable(start, group, voxel, a, b, d)
 
 
 def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig

@@ -42,10 +42,14 @@ def thin_shell(
     cell_b = np.floor(points[rows, across_b] / diameter).astype(np.int64)
     along = points[rows, axis]
 
-    order = np.lexsort((along, cell_b, cell_a, direction))
-    d, ca, cb, al = direction[order], cell_a[order], cell_b[order], along[order]
+    cell_a -= cell_a.min()
+    cell_b -= cell_b.min()
+    span = int(max(cell_a.max(), cell_b.max())) + 1
+    cell = (direction * span + cell_a) * span + cell_b  # one key: direction, then the cell
+    order = np.lexsort((along, cell))
+    key, al = cell[order], along[order]
     new_cell = np.ones(len(order), dtype=bool)
-    new_cell[1:] = (d[1:] != d[:-1]) | (ca[1:] != ca[:-1]) | (cb[1:] != cb[:-1])
+    new_cell[1:] = key[1:] != key[:-1]
     new_group = new_cell.copy()
     new_group[1:] |= (al[1:] - al[:-1]) > half_length
     starts = np.flatnonzero(new_group)

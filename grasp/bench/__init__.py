@@ -21,6 +21,7 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 
 from grasp.cloud import OrientedCloud  # noqa: E402
+from grasp.config import PlannerConfig  # noqa: E402
 from grasp.planner import PlanResult, plan  # noqa: E402
 from grasp.shapes import make_shape  # noqa: E402
 
@@ -72,6 +73,11 @@ def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
             "best": best, "time_arm_s": arm_seconds, "arm_ratio": arm_seconds / seconds,
             "grasps_with_arm": len(with_arm.grasps),
         })
+        if name == "cylinders":  # the paper's 264 voxels mean coarser voxels for this model
+            coarse, coarse_s = timed_plan(cloud, repeats, PlannerConfig(voxel_size=0.010),
+                                          table=TABLE)
+            rows[-1]["coarse"] = {"voxel_size": 0.010, "voxels": coarse.model.voxels,
+                                  "time_s": coarse_s, "grasps": len(coarse.grasps)}
     return rows
 
 

@@ -82,6 +82,10 @@ def _print_table1(rows: list[dict]) -> None:
         print(f"{r['model']:<12} {r['oriented_points']:>7} {r['voxels']:>7} {pv:>7} "
               f"{r['solid_voxels']:>6} {r['candidates']:>6} {r['feasible']:>8} "
               f"{r['time_s'] * 1000:>8.2f} {paper:>8} {speed:>8} {r['arm_ratio']:>6.2f}  {best}")
+        if "coarse" in r:
+            c = r["coarse"]
+            print(f"{'  @ 10 mm':<12} {'':>7} {c['voxels']:>7} {pv:>7} {'':>6} {'':>6} {'':>8} "
+                  f"{c['time_s'] * 1000:>8.2f} {paper:>8} {r['paper_time_s'] / c['time_s']:>7.0f}×")
 
 
 def main(argv: list[str] | None = None) -> int:
