@@ -13,7 +13,7 @@ rotation step, since each approach ⊥ x lies in V.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,11 +24,18 @@ from grasp.frames import reference_axes
 from grasp.reach import ApproachPlane, plane_angles
 
 Array = NDArray[np.float64]
-_FIELDS = ("frame", "angle", "f1", "width", "contacts", "reject")
+
+
+class _Columns:
+    """Dataclasses of equally long arrays: concatenated field by field."""
+
+    def join(self, other):
+        return type(self)(*(np.concatenate([getattr(self, f.name), getattr(other, f.name)])
+                            for f in fields(self)))
 
 
 @dataclass(frozen=True, eq=False)
-class Frames:
+class Frames(_Columns):
     """Candidate frames: P1 (index of a surface voxel) and the frame's unit axes (F×3)."""
 
     p1: NDArray[np.int64]
@@ -39,16 +46,9 @@ class Frames:
     def __len__(self) -> int:
         return len(self.p1)
 
-    def take(self, index: NDArray[np.int64]) -> Frames:
-        return Frames(self.p1[index], self.x[index], self.z0[index], self.y0[index])
-
-    def join(self, other: Frames) -> Frames:
-        return Frames(*(np.concatenate([getattr(self, f), getattr(other, f)])
-                        for f in ("p1", "x", "z0", "y0")))
-
 
 @dataclass(frozen=True, eq=False)
-class Candidates:
+class Candidates(_Columns):
     """Flat candidate arrays: frame index, rotation θ (rad), and the contact term."""
 
     frame: NDArray[np.int64]
@@ -57,13 +57,6 @@ class Candidates:
     width: Array
     contacts: NDArray[np.int64]
     reject: NDArray[np.int8]
-
-    def join(self, other: Candidates) -> Candidates:
-        return Candidates(*(np.concatenate([getattr(self, f), getattr(other, f)])
-                            for f in _FIELDS))
-
-    def take(self, mask: NDArray[np.bool_]) -> Candidates:
-        return Candidates(*(getattr(self, f)[mask] for f in _FIELDS))
 
 
 def footprint_radius(config: PlannerConfig) -> float:
@@ -184,7 +177,7 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     if snap.any():
         extra, cand = _snapped(centres, normals, gravity, plane, frames.p1[live[snap]],
                                np.sign(along[snap] + (along[snap] == 0)), config)
-        cand = Candidates(cand.frame + len(frames), *(getattr(cand, f) for f in _FIELDS[1:]))
+        cand = replace(cand, frame=cand.frame + len(frames))
         frames = frames.join(extra)
         out = out.join(cand)
     return frames, out

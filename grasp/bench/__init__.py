@@ -74,7 +74,7 @@ def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
             "grasps_with_arm": len(with_arm.grasps),
         })
         if name == "cylinders":  # the paper's 264 voxels mean coarser voxels for this model
-            coarse, coarse_s = timed_plan(cloud, repeats, PlannerConfig(voxel_size=0.010),
+            coarse, coarse_s = timed_plan(cloud, repeats, config=PlannerConfig(voxel_size=0.010),
                                           table=TABLE)
             rows[-1]["coarse"] = {"voxel_size": 0.010, "voxels": coarse.model.voxels,
                                   "time_s": coarse_s, "grasps": len(coarse.grasps)}
