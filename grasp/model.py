@@ -51,7 +51,7 @@ def build_model(
     t1 = time.perf_counter()
     surface = vote_voxels(points, normals, config.voxel_size)
     t2 = time.perf_counter()
-    solid_ijk = carve_solid(surface, gravity)
+    solid_ijk = carve_solid(surface, gravity) if len(surface.ijk) else surface.ijk
     t3 = time.perf_counter()
     solid_centres = surface.origin + (solid_ijk + 0.5) * surface.size
     return VoxelModel(

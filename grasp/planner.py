@@ -112,7 +112,8 @@ def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: f
 
 def _reason(rejected: dict[str, int], candidates: int, config: PlannerConfig) -> str:
     if candidates == 0:
-        return "no candidate: the model has no surface voxels"
+        return ("no candidate: the cloud gives no surface voxel (its normals cancel out "
+                "wherever its points meet)")
     if rejected.get("unreachable"):
         return (f"out of the arm's reach: all {rejected['unreachable']} grasps that pass the "
                 f"contact, balance and collision checks fail the inverse kinematics")
@@ -157,6 +158,11 @@ def plan(
     t_model = time.perf_counter()
 
     centres = model.surface_centres
+    if len(centres) == 0:
+        return PlanResult(model=model, grasps=(), candidates=0, feasible=0, evaluated=0,
+                          exhaustive=True, rejected={r.name.lower(): 0 for r in Reject if r},
+                          reason=_reason({}, 0, config),
+                          timing={"total_s": time.perf_counter() - t_start, **model.timing})
     plane = reach.constraint if reach is not None else None
     frames, cand = make_candidates(centres, model.surface_normals, g, plane, config)
     t_f1 = time.perf_counter()

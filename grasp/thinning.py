@@ -9,9 +9,9 @@ segments along the axis wherever consecutive points are more than ``half_length`
 (so that two walls facing the same way, such as the near and far side of a mug, stay
 apart). Each group becomes one oriented point: the median along the axis, the mean across
 it, and the normalised mean normal. A group with far fewer points than is typical (under a
-quarter of the median, or a single point) is a fragment pushed off an edge by noise and is
-dropped: its median would be a stray voxel outside the surface. One sort, no Python loop
-over points.
+quarter of the median, or a single point where cells typically hold four or more) is a
+fragment pushed off an edge by noise and is dropped: its median would be a stray voxel
+outside the surface. One sort, no Python loop over points.
 """
 
 from __future__ import annotations
@@ -67,6 +67,7 @@ def thin_shell(
     mean_pos[np.arange(len(starts)), group_axis] = median_along
 
     length = np.linalg.norm(normal_sum, axis=1)
-    support = max(2.0, 0.25 * float(np.median(counts)))
+    typical = float(np.median(counts))
+    support = max(2.0, 0.25 * typical) if typical >= 4 else 1.0  # sparse clouds: keep all
     keep = (length > 1e-6 * counts) & (counts >= support)
     return mean_pos[keep], normal_sum[keep] / length[keep, None]

@@ -70,6 +70,8 @@ def vote_voxels(
     length = np.linalg.norm(sums, axis=1)
     keep = length > 1e-9
     keys, votes, unit = keys[keep], votes[keep], sums[keep] / length[keep, None]
+    if len(keys) == 0:  # every voxel's normals cancelled out: no surface to speak of
+        return SurfaceVoxels(size, origin, keys, unit)
     single = ~_double_layer(keys, unit, votes)
     return SurfaceVoxels(size, origin, keys[single], unit[single])
 
