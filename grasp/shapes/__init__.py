@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import truncnorm
 
 from grasp.cloud import OrientedCloud
 
@@ -194,12 +193,20 @@ def paper_noise(
     a random axis perpendicular to it by |N(0, σ_angle)| truncated at the angle limit.
     """
     n = len(points)
-    limit = position_limit / position_sigma
-    offset = truncnorm.rvs(-limit, limit, scale=position_sigma, size=(n, 3), random_state=rng)
-    angle = truncnorm.rvs(0.0, angle_limit / angle_sigma, scale=angle_sigma, size=n,
-                          random_state=rng)
+    offset = _truncated_normal(rng, position_sigma, position_limit, (n, 3))
+    angle = np.abs(_truncated_normal(rng, angle_sigma, angle_limit, n))
     helper = rng.normal(size=(n, 3))
     axis = np.cross(normals, helper)
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     turned = normals * np.cos(angle)[:, None] + np.cross(axis, normals) * np.sin(angle)[:, None]
     return points + offset, turned
+
+
+def _truncated_normal(rng: np.random.Generator, sigma: float, limit: float, shape) -> Array:
+    """N(0, σ) conditioned on |value| ≤ limit: draws outside are drawn again."""
+    values = rng.normal(0.0, sigma, size=shape)
+    out = np.abs(values) > limit
+    while out.any():
+        values[out] = rng.normal(0.0, sigma, size=int(out.sum()))
+        out = np.abs(values) > limit
+    return values
