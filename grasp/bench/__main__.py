@@ -17,20 +17,23 @@ def _plot_profile(data: dict, path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, label in zip(axes, ("clean", "noisy"), strict=True):
         for name, style in (("box", "o-"), ("notched-box", "s-")):
-            pts = [(y * 1000, f) for y, f in data[name][label] if f is not None]
-            if pts:
-                ys, fs = zip(*pts, strict=True)
-                ax.semilogy(ys, fs, style, label=name, ms=4)
+            pts = data[name][label]
+            ys = [y * 1000 for y, _ in pts]
+            fs = [np.nan if f is None else f for _, f in pts]  # NaN: the line breaks there
+            line, = ax.semilogy(ys, fs, style, label=name, ms=4)
+            missing = [y for y, f in zip(ys, fs, strict=True) if np.isnan(f)]
+            ax.plot(missing, [1.2] * len(missing), "x", color=line.get_color(), ms=6)
         ax.axvspan(-10, 10, color="0.9", zorder=0, label="notch (notched box)")
         ax.set_title(f"grasps from straight above, {label} model"
                      + (" (paper's noise)" if label == "noisy" else ""))
         ax.set_xlabel("position along the long axis y (mm)")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("best F (lower is better; gaps: no feasible grasp)")
+    axes[0].set_ylabel("best F (lower is better; ×: no feasible grasp)")
     axes[0].legend(fontsize=8)
     fig.suptitle("F against position (the seed paper's Fig. 6 and 7)")
     fig.tight_layout()
