@@ -62,7 +62,9 @@ def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int =
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         faces = _voxel_faces(model.surface_centres * mm, model.voxel_size * mm)
         shade = np.repeat((model.surface_normals @ np.array([0.3, -0.5, 0.8]) + 1.5) / 2.5, 6)
-        ax.add_collection3d(Poly3DCollection(faces, facecolors=plt.cm.Blues(0.35 + 0.5 * shade),
+        colour = plt.cm.Blues(0.35 + 0.5 * shade)
+        colour[:, 3] = 0.55  # see the fingers through the object
+        ax.add_collection3d(Poly3DCollection(faces, facecolors=colour,
                                              edgecolors=(0, 0, 0, 0.08), linewidths=0.2))
         lo = model.surface_centres.min(axis=0) * mm - 40
         hi = model.surface_centres.max(axis=0) * mm + 40
