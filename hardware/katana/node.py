@@ -134,6 +134,7 @@ class ArmNode:
         self.keys = ArmKeys(config.robot)
         self._cache = _StateCache()
         self._running = threading.Event()
+        self._commands: list[threading.Thread] = []
         self._active_lock = threading.Lock()
         self._active: tuple[str, str] | None = None  # (id, command)
         self._abort_reason: str | None = None
@@ -184,7 +185,9 @@ class ArmNode:
         if active is not None:
             self._stop_arm(f"node shutting down during {active[1]} {active[0]}")
         self._running.clear()
-        for th in self._threads:
+        # Commands still running (the one just stopped among them) reply and publish their
+        # event before the publishers go: a caller is never left without an answer.
+        for th in self._threads + self._commands:
             th.join(timeout=2.0)
         self._token.undeclare()
         for ent in reversed(self._entities):
@@ -412,7 +415,9 @@ class ArmNode:
         self.arm.stop()
 
     def _spawn(self, target: Callable[..., None], *args: object) -> None:
-        threading.Thread(target=target, args=args, daemon=True, name="katana-command").start()
+        th = threading.Thread(target=target, args=args, daemon=True, name="katana-command")
+        self._commands = [c for c in self._commands if c.is_alive()] + [th]
+        th.start()
 
     # ---- heartbeat watchdog ----------------------------------------------------------
 
