@@ -24,6 +24,11 @@ if [ "${#missing[@]}" -gt 0 ]; then
 fi
 
 PY=${PYTHON:-python3}
+if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+  echo "setup: need Python >= 3.11 (Debian 12, Ubuntu 24.04 or newer); $PY is" \
+       "$("$PY" --version 2>&1). Set PYTHON=/path/to/python3.11 and run again." >&2
+  exit 1
+fi
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($PY --version)" >&2
   "$PY" -m venv .venv
