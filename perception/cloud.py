@@ -3,7 +3,8 @@
 Conventions: world frame REP-103 (z up), metres; normals point out of the object. The
 region of interest is a ball of radius R (m) around the marked object position; the
 table is the dominant plane through the lower part of that ball.
-Steps: crop to the ball → find the table plane (RANSAC) and keep what lies above it →
+Steps: crop to the ball → find the table plane (RANSAC, refitted on its inliers) and keep
+what lies clearly above it (a margin of several σ of the table's spread) →
 thin to a voxel grid (normals averaged) → drop statistical outliers → keep the cluster
 nearest the marked position (DBSCAN) → :class:`grasp.cloud.OrientedCloud`.
 """
@@ -36,9 +37,12 @@ class Roi:
 
 @dataclass(frozen=True)
 class CleanupOptions:
-    """``voxel`` (m, output spacing), ``table_distance`` (m, RANSAC inlier band; points
-    closer than ``table_margin`` above the plane are dropped too), ``max_table_tilt`` (rad
-    from the up axis for a plane to count as the table), ``outlier_neighbours`` and
+    """``voxel`` (m, output spacing), ``table_distance`` (m, RANSAC inlier band, widened
+    to 3 σ of the table's spread when the plane is refitted; points closer to the plane
+    than ``table_margin`` or ``table_sigmas`` × σ, whichever is more, are dropped too),
+    ``max_table_tilt`` (rad
+    from the up axis for a plane to count as the table), ``min_table_share`` (fewest
+    inliers of the table plane, as a fraction of the largest plane's), ``outlier_neighbours`` and
     ``outlier_std`` (statistical outlier removal; points with fewer than 6 neighbours
     within 3 voxels go too), ``cluster_eps`` (m, DBSCAN radius),
     ``up`` (world up)."""
@@ -46,6 +50,8 @@ class CleanupOptions:
     voxel: float = 0.0015
     table_distance: float = 0.0015
     table_margin: float = 0.002
+    table_sigmas: float = 4.0
+    min_table_share: float = 0.05
     max_table_tilt: float = np.radians(25.0)
     outlier_neighbours: int = 20
     outlier_std: float = 2.5
@@ -74,41 +80,107 @@ def _as_o3d(points: NDArray[np.float64], normals: NDArray[np.float64]) -> o3d.ge
     return pc
 
 
-def find_table(points: NDArray[np.float64], normals: NDArray[np.float64],
-               options: CleanupOptions = CleanupOptions(), seed: int = 0
-               ) -> tuple[float, float, float, float] | None:
+def _plane_through(points: NDArray[np.float64], up: NDArray[np.float64]
+                   ) -> NDArray[np.float64]:
+    """Least-squares plane (a, b, c, d), unit normal towards ``up``."""
+    centre = points.mean(axis=0)
+    normal = np.linalg.svd(points - centre, full_matrices=False)[2][2]
+    normal = normal if normal @ up > 0 else -normal
+    return np.append(normal, -normal @ centre)
+
+
+def _ransac_plane(points: NDArray[np.float64], up: NDArray[np.float64], options: CleanupOptions,
+                  rng: np.random.Generator, trials: int = 300, scored: int = 20000
+                  ) -> NDArray[np.float64] | None:
+    """The near-horizontal plane through three of ``points`` that most of a random subset
+    (``scored`` points) lies within ``options.table_distance`` of; None if none is."""
+    tri = points[rng.integers(0, len(points), (trials, 3))]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(normal, axis=1)
+    ok = length > 1e-12
+    normal = normal[ok] / length[ok, None]
+    normal *= np.where(normal @ up < 0, -1.0, 1.0)[:, None]
+    level = normal @ up >= np.cos(options.max_table_tilt)
+    if not level.any():
+        return None
+    normal, offset = normal[level], -np.einsum("ij,ij->i", normal[level], tri[ok][level, 0])
+    subset = points[rng.choice(len(points), min(len(points), scored), replace=False)]
+    support = (np.abs(subset @ normal.T + offset) < options.table_distance).sum(axis=0)
+    best = int(np.argmax(support))
+    return np.append(normal[best], offset[best])
+
+
+def _refine_plane(points: NDArray[np.float64], plane: NDArray[np.float64],
+                  up: NDArray[np.float64], band: float, rounds: int = 5
+                  ) -> tuple[NDArray[np.float64], float, NDArray[np.bool_]]:
+    """Refit ``plane`` on its inliers until they settle; the inlier band grows to 3 σ of
+    the residual (σ from the median absolute residual), so that a noisy, thick surface
+    is taken whole and the plane lies in its middle, not at one face of it. Returns the
+    plane, σ (m) and the inlier mask."""
+    inliers = np.abs(points @ plane[:3] + plane[3]) < band
+    sigma = band / 3
+    for _ in range(rounds):
+        if inliers.sum() < 3:
+            break
+        plane = _plane_through(points[inliers], up)
+        residual = np.abs(points @ plane[:3] + plane[3])
+        sigma = 1.4826 * float(np.median(residual[inliers]))
+        wider = residual < max(band, 3 * sigma)
+        if np.array_equal(wider, inliers):
+            break
+        inliers = wider
+    return plane, sigma, inliers
+
+
+@dataclass(frozen=True)
+class Table:
+    """The table plane (a, b, c, d with a·x + b·y + c·z + d = 0, unit normal pointing
+    up) and ``sigma`` (m), the spread of its points about it."""
+
+    plane: tuple[float, float, float, float]
+    sigma: float
+
+
+def fit_table(points: NDArray[np.float64], normals: NDArray[np.float64],
+              options: CleanupOptions = CleanupOptions(), seed: int = 0) -> Table | None:
     """The table: the lowest near-horizontal plane (RANSAC over the points whose normals
-    point up) with almost nothing below it; normal pointing up. None when there is none."""
+    point up, each plane refitted on its inliers) with almost nothing below it. None when
+    there is none. Deterministic for a given ``seed``."""
     up = np.asarray(options.up, dtype=np.float64)
-    facing_up = normals @ up >= np.cos(options.max_table_tilt)
-    candidates = points[facing_up]
-    o3d.utility.random.seed(seed)
-    best: tuple[float, NDArray[np.float64]] | None = None
+    candidates = points[normals @ up >= np.cos(options.max_table_tilt)]
+    rng = np.random.default_rng(seed)
+    found: list[tuple[float, NDArray[np.float64], float, int, bool]] = []
     for _ in range(4):
         if len(candidates) < 50:
             break
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(candidates))
-        plane, inliers = pc.segment_plane(options.table_distance, 3, 300)
-        plane = np.asarray(plane) / np.linalg.norm(plane[:3])
-        if plane[:3] @ up < 0:
-            plane = -plane
-        if len(inliers) < 50:
+        plane = _ransac_plane(candidates, up, options, rng)
+        if plane is None:
             break
-        below = points @ plane[:3] + plane[3] < -3 * options.table_distance
+        plane, sigma, inliers = _refine_plane(candidates, plane, up, options.table_distance)
+        if inliers.sum() < 50:
+            break
+        below = points @ plane[:3] + plane[3] < -max(3 * options.table_distance, 4 * sigma)
         height = -plane[3] / max(float(plane[:3] @ up), 1e-9)
-        if (plane[:3] @ up >= np.cos(options.max_table_tilt) and below.mean() < 0.2
-                and (best is None or height < best[0])):
-            best = (height, plane)
-        candidates = np.delete(candidates, inliers, axis=0)
-    if best is None:
+        level = bool(plane[:3] @ up >= np.cos(options.max_table_tilt) and below.mean() < 0.2)
+        found.append((height, plane, sigma, int(inliers.sum()), level))
+        candidates = candidates[~inliers]
+    # a table holds a fair share of the up-facing points: a thin layer under a plane (the
+    # tail of a noisy table's points) is not a table of its own
+    most = max((f[3] for f in found), default=0)
+    tables = [f for f in found if f[4] and f[3] >= options.min_table_share * most]
+    if not tables:
         return None
-    plane = best[1]
-    near = np.abs(points @ plane[:3] + plane[3]) < options.table_distance
-    near &= facing_up
-    centre = points[near].mean(axis=0)
-    normal = np.linalg.svd(points[near] - centre, full_matrices=False)[2][2]
-    normal = normal if normal @ up > 0 else -normal
-    return (float(normal[0]), float(normal[1]), float(normal[2]), float(-normal @ centre))
+    best = min(tables, key=lambda f: f[0])
+    a, b, c, d = (float(v) for v in best[1])
+    return Table((a, b, c, d), best[2])
+
+
+def find_table(points: NDArray[np.float64], normals: NDArray[np.float64],
+               options: CleanupOptions = CleanupOptions(), seed: int = 0
+               ) -> tuple[float, float, float, float] | None:
+    """The plane of :func:`fit_table` (a, b, c, d; normal up), or None."""
+    table = fit_table(points, normals, options, seed)
+    return None if table is None else table.plane
 
 
 def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
@@ -129,10 +201,10 @@ def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
     counts["roi"] = len(pts)
     if len(pts) < MIN_POINTS:
         raise CleanupError(f"only {len(pts)} points inside the region of interest")
-    table = find_table(pts, nrm, options)
+    table = fit_table(pts, nrm, options)
     if table is not None:
-        height = pts @ np.asarray(table[:3]) + table[3]
-        above = height > options.table_margin
+        height = pts @ np.asarray(table.plane[:3]) + table.plane[3]
+        above = height > max(options.table_margin, options.table_sigmas * table.sigma)
         pts, nrm = pts[above], nrm[above]
     counts["above_table"] = len(pts)
     if len(pts) < MIN_POINTS:
@@ -162,4 +234,5 @@ def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
     counts["cluster"] = len(pts)
     if len(pts) < MIN_POINTS:
         raise CleanupError("no cluster of object points is left")
-    return CleanupResult(OrientedCloud(pts, nrm), table, counts)
+    return CleanupResult(OrientedCloud(pts, nrm), None if table is None else table.plane,
+                         counts)

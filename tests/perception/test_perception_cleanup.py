@@ -9,11 +9,11 @@ from perception.cloud import CleanupError, Roi, clean_cloud, find_table
 from sim_stubs.objects import box_mesh
 
 
-def _scene(rng: np.random.Generator, table_z: float = 0.0):
+def _scene(rng: np.random.Generator, table_z: float = 0.0, table_sigma: float = 0.0003):
     box = box_mesh(0.03, 0.12, 0.06, z0=table_z).surface(30000, seed=3, min_z=table_z + 1e-4)
     n_table = 40000
     table = np.column_stack([rng.uniform(-0.15, 0.15, (n_table, 2)),
-                             table_z + rng.normal(0, 0.0003, n_table)])
+                             table_z + rng.normal(0, table_sigma, n_table)])
     table_normals = np.tile([0.0, 0.0, 1.0], (n_table, 1))
     other = box_mesh(0.02, 0.02, 0.04, z0=table_z).surface(3000, seed=4, min_z=table_z + 1e-4)
     other_pts = other.points + [0.0, 0.09, 0.0]  # a second object, 3 cm from the box
@@ -69,3 +69,18 @@ def test_roi_crop_and_empty_results_raise_clean_errors():
     table_only = points[:, 2] < 0.0005
     with pytest.raises(CleanupError, match="above the table"):
         clean_cloud(points[table_only], normals[table_only], Roi((0.0, 0.0, 0.0), 0.1))
+
+
+def test_a_noisy_table_is_fitted_through_its_middle_and_removed_whole_the_same_each_time():
+    # dense stereo gives a table several tenths of a millimetre thick: the plane must lie
+    # in the middle of it (not at its lower face) and no table point may stay with the box
+    rng = np.random.default_rng(4)
+    points, normals, box = _scene(rng, table_sigma=0.0007)
+    roi = Roi((0.0, 0.0, 0.03), 0.12)
+    plane = find_table(points, normals)
+    assert plane is not None and abs(plane[3]) < 0.0002
+    first = clean_cloud(points, normals, roi)
+    table_like = (first.cloud.points[:, 2] < 0.002) & (first.cloud.normals[:, 2] > 0.9)
+    assert not table_like.any()
+    again = clean_cloud(points, normals, roi)
+    assert np.array_equal(first.cloud.points, again.cloud.points)
