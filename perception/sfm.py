@@ -57,7 +57,9 @@ class SfmOptions:
     largest angle between viewing directions of pairs matched in known-pose mode),
     ``refine_poses`` (bundle adjustment in known-pose mode), ``use_known_poses`` (False:
     map incrementally even when poses are given, and use them only for scale and place),
-    ``threads``."""
+    ``threads`` (1: the same images give the same model; with more, pycolmap's features,
+    matches and bundle adjustment depend on thread scheduling, and so does the model),
+    ``seed`` (of COLMAP's random choices)."""
 
     max_features: int = 4096
     min_keypoints: int = 80
@@ -65,7 +67,8 @@ class SfmOptions:
     pair_angle: float = np.radians(50.0)
     refine_poses: bool = True
     use_known_poses: bool = True
-    threads: int = 2
+    threads: int = 1
+    seed: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +158,8 @@ def _mapper_options(options: SfmOptions) -> pycolmap.IncrementalPipelineOptions:
     mapping.mapper.abs_pose_refine_focal_length = False
     mapping.mapper.abs_pose_refine_extra_params = False
     mapping.mapper.init_min_tri_angle = 8.0
-    mapping.random_seed = 0
+    mapping.random_seed = options.seed
+    mapping.triangulation.random_seed = options.seed
     return mapping
 
 
@@ -220,6 +224,7 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         matching.num_threads = options.threads
         verification = pycolmap.TwoViewGeometryOptions()
         verification.min_num_inliers = options.min_inliers
+        verification.ransac.random_seed = options.seed  # COLMAP's default (-1) reseeds per run
         if poses is not None:
             pair_file = root / "pairs.txt"
             pair_file.write_text("".join(f"{files[a]} {files[b]}\n"
@@ -294,6 +299,7 @@ def _triangulate_known(database: Path, image_dir: Path, files: Sequence[str],
         ba.refine_extra_params = False
         ba.print_summary = False
         ba.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
+        ba.ceres.solver_options.num_threads = options.threads
         pycolmap.bundle_adjustment(rec, ba)
         refined = np.array([rec.image(i).projection_center() for i in rec.reg_image_ids()])
         sim = pycolmap.estimate_sim3d(refined, given)
