@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from grasp.cliutil import float_list
 from grasp.ply import write_ply
 from perception.geometry import CameraIntrinsics, perturb_poses
 from perception.orbit import default_rings, orbit_poses
@@ -83,14 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--distance", type=float, default=0.30, help="m from the object")
     parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (px)")
     parser.add_argument("--fovy", type=float, default=50.0, help="vertical field of view (deg)")
-    parser.add_argument("--pose-noise", default="0,0",
-                        help="σ of arm-pose errors: POSITION_M,ANGLE_DEG (e.g. 0.001,0.2)")
+    parser.add_argument("--pose-noise", default="0,0", type=float_list(2, "--pose-noise"),
+                        help="σ of arm-pose errors: POSITION_M,ANGLE_RAD (e.g. 0.001,0.0035)")
     parser.add_argument("--textureless", action="store_true", help="plain object and table")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
-        sigma_p, sigma_a = (float(v) for v in args.pose_noise.split(","))
+        sigma_p, sigma_a = args.pose_noise
         if args.views < 3 or args.rings < 1 or args.distance <= 0:
             raise ValueError("need ≥ 3 views, ≥ 1 ring and a positive distance")
         intrinsics = CameraIntrinsics.default(width, height, args.fovy)
@@ -98,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: bad arguments: {exc}", file=sys.stderr)
         return 2
     capture = capture_orbit(args.object, args.views, args.rings, args.distance, intrinsics,
-                            sigma_p, np.radians(sigma_a), args.seed, not args.textureless)
+                            sigma_p, sigma_a, args.seed, not args.textureless)
     write_capture(args.out, capture)
     surface = builtin_object(args.object).surface(20000, args.seed)
     write_ply(args.out / "TRUE_SURFACE.ply", surface, comment=f"true surface of {args.object}")
