@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from grasp.cliutil import OneLineParser, float_list
 from grasp.ply import write_ply
 from perception.cloud import Roi
 from perception.dense import METHODS, DenseOptions
@@ -24,22 +25,6 @@ from perception.pipeline import PerceptionResult, PipelineOptions, build_model
 from perception.sfm import ReconstructionError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(2)
-
-
-def _numbers(text: str, count: int, name: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"{name} must be {count} comma-separated numbers, got '{text}'") from None
-    if len(values) != count or not np.isfinite(values).all():
-        raise InputError(f"{name} must be {count} comma-separated finite numbers, got '{text}'")
-    return values
 
 
 def _read_json(path: Path, what: str) -> object:
@@ -114,10 +99,9 @@ def _progress(start: float):  # noqa: ANN202 - a closure
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="python -m perception", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m perception", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     model = sub.add_parser("model", help="oriented cloud of the object from orbit images")
-    model.error = parser.error  # type: ignore[method-assign]
     model.add_argument("image_dir", type=Path)
     model.add_argument("--camera", type=Path, required=True, help="CAMERA.json")
     model.add_argument("--poses", type=Path, help="POSES.json (world_from_camera, OpenCV axes)")
@@ -128,13 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         roi = None
-        if args.roi is not None:
-            x, y, z, r = _numbers(args.roi, 4, "--roi")
+        if args.roi is not None:  # parsed here, so that its error reads like the others
+            x, y, z, r = float_list(4, "--roi")(args.roi)
             roi = Roi((x, y, z), r)
         images, names, intrinsics, poses = load_inputs(args.image_dir, args.camera, args.poses)
         if not args.out.parent.is_dir():
             raise InputError(f"output directory {args.out.parent} does not exist")
-    except InputError as exc:
+    except (InputError, argparse.ArgumentTypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     say = _progress(time.perf_counter())
