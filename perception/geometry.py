@@ -52,9 +52,12 @@ class CameraIntrinsics:
             raise InputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
 
     @staticmethod
-    def default(width: int = 640, height: int = 480, fovy_deg: float = 50.0) -> CameraIntrinsics:
-        """Square pixels, principal point at the image centre, vertical field of view."""
-        f = 0.5 * height / np.tan(np.radians(fovy_deg) / 2)
+    def default(width: int = 640, height: int = 480, fovy: float = np.radians(50.0)
+                ) -> CameraIntrinsics:
+        """Square pixels, principal point at the image centre, vertical field of view (rad)."""
+        if not 0 < fovy < np.pi:
+            raise InputError(f"vertical field of view must be in (0, π) rad, got {fovy!r}")
+        f = 0.5 * height / np.tan(fovy / 2)
         return CameraIntrinsics(width, height, float(f), float(f),
                                 (width - 1) / 2.0, (height - 1) / 2.0)
 

@@ -83,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--rings", type=int, default=2)
     parser.add_argument("--distance", type=float, default=0.30, help="m from the object")
     parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (px)")
-    parser.add_argument("--fovy", type=float, default=50.0, help="vertical field of view (deg)")
+    parser.add_argument("--fovy", type=float, default=float(np.radians(50.0)),
+                        help="vertical field of view (rad, default 0.873 = 50°)")
     parser.add_argument("--pose-noise", default="0,0", type=float_list(2, "--pose-noise"),
                         help="σ of arm-pose errors: POSITION_M,ANGLE_RAD (e.g. 0.001,0.0035)")
     parser.add_argument("--textureless", action="store_true", help="plain object and table")

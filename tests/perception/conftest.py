@@ -12,7 +12,7 @@ import pytest  # noqa: E402
 from perception.geometry import CameraIntrinsics  # noqa: E402
 from sim_stubs.camera import OrbitCapture, capture_orbit  # noqa: E402
 
-FAST_CAMERA = CameraIntrinsics.default(640, 480, 50.0)
+FAST_CAMERA = CameraIntrinsics.default(640, 480, np.radians(50.0))
 """The robot's camera; the tests keep to 24 views (the benchmark flies 36)."""
 
 

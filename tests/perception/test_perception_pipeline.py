@@ -131,7 +131,7 @@ def test_images_that_do_not_overlap_exit_1(tmp_path):
 def FAST_CAMERA_LOCAL():  # noqa: N802 - the conftest constant, without importing conftest
     from perception.geometry import CameraIntrinsics
 
-    return CameraIntrinsics.default(320, 240, 50.0)  # failures need no detail
+    return CameraIntrinsics.default(320, 240, np.radians(50.0))  # failures need no detail
 
 
 def test_textureless_object_exit_1_and_says_so(tmp_path, capsys):
