@@ -102,6 +102,14 @@ def _grid(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[n
 def _explicit(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
               group: NDArray[np.int64], angle: Array, config: PlannerConfig) -> Candidates:
     """Given (group, θ) candidates: each group's rows once per candidate."""
+    return _explicit_with_farthest(pairs, normals, frames, frame_ids, group, angle, config,
+                                   False)[0]
+
+
+def _explicit_with_farthest(
+    pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
+    group: NDArray[np.int64], angle: Array, config: PlannerConfig, want_farthest: bool,
+) -> tuple[Candidates, NDArray[np.int64] | None]:
     sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
     counts = sizes[group]
     cand_of_row = np.repeat(np.arange(len(group)), counts)
@@ -111,9 +119,11 @@ def _explicit(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArr
                       pairs.d[rows])
     row_angle = angle[cand_of_row]
     res = evaluate_contacts(table, normals, frames.x[frame_ids[group]],
-                            np.cos(row_angle)[None, :], np.sin(row_angle)[None, :], config)
-    return Candidates(frame_ids[group], angle, res.f1[0], res.width[0], res.contacts[0],
+                            np.cos(row_angle)[None, :], np.sin(row_angle)[None, :], config,
+                            want_farthest)
+    cand = Candidates(frame_ids[group], angle, res.f1[0], res.width[0], res.contacts[0],
                       res.reject[0])
+    return cand, (res.farthest[0] if res.farthest is not None else None)
 
 
 def _in_plane(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
@@ -129,20 +139,27 @@ def _in_plane(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
     side = np.tile([0, 1], n)
     ids = frame_ids[group]
     p1, x = centres[frames.p1[ids]], frames.x[ids]
-    width = np.zeros(len(group))
-    origin = p1
+    count = len(group)
+    angle, width = np.zeros(count), np.zeros(count)
+    f1, contacts = np.full(count, np.inf), np.zeros(count, dtype=np.int64)
+    reject = np.zeros(count, dtype=np.int8)
+    todo = np.arange(count)
     for _ in range(4):
-        normal, _ = plane.normals(origin)
-        angles, _ = plane_angles(x, frames.z0[ids], frames.y0[ids], normal)
-        cand = _explicit(pairs, normals, frames, frame_ids, group,
-                         angles[np.arange(len(group)), side], config)
-        new_width = np.nan_to_num(cand.width, nan=0.0)
-        settled = np.array_equal(new_width, width)
-        width = new_width
-        origin = p1 + 0.5 * width[:, None] * x
-        if settled:
+        normal, _ = plane.normals(p1[todo] + 0.5 * width[todo, None] * x[todo])
+        angles, _ = plane_angles(x[todo], frames.z0[ids[todo]], frames.y0[ids[todo]], normal)
+        angle[todo] = angles[np.arange(todo.size), side[todo]]
+        cand = _explicit(pairs, normals, frames, frame_ids, group[todo], angle[todo], config)
+        found = np.nan_to_num(cand.width, nan=0.0)
+        settled = found == width[todo]
+        f1[todo], contacts[todo], reject[todo] = cand.f1, cand.contacts, cand.reject
+        width[todo] = found
+        todo = todo[~settled]
+        if todo.size == 0:
             break
-    return cand
+    reject[todo] = Reject.UNREACHABLE  # the width kept changing with the plane: no exact pose
+    good = reject == Reject.NONE
+    return Candidates(ids, angle, np.where(good, f1, np.inf), np.where(good, width, np.nan),
+                      contacts, reject)
 
 
 def make_candidates(centres: Array, normals: Array, gravity: Array, plane: ApproachPlane | None,
@@ -195,38 +212,72 @@ def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlan
 
     Each gets a horizontal closing axis x and every rotation step. For the approach to lie
     in V through the grasp origin o = P1 + w/2 · x, x must be normal to that plane, i.e.
-    perpendicular to the horizontal offset of o from the base axis: (P1 − b)·x = −w/2.
-    Each (P1, step) is thus its own frame; x (with the approach turned alongside it about
-    the vertical) and w are iterated until the width settles.
+    perpendicular to the horizontal offset of o from the base axis: with d̂ that offset's
+    direction from P1 and r its length, x = cos λ · s + sin λ · d̂ with sin λ = −w/(2r) (s
+    the horizontal unit ⊥ d̂). The width w found at x is the depth of the farthest
+    footprint voxel, q·x = A cos λ + B sin λ for its offset q (A = q·s, B = q·d̂), so that
+    w = A cos λ(w) + B sin λ(w) has the closed form
+    w = A / √((1 + B/2r)² + (A/2r)²); an evaluation at that x confirms w (to 0.1 nm) or,
+    when finger 2 now stops at another voxel, gives the next step. A candidate that has not
+    settled after a few steps is dropped as unreachable.
     """
     up = -plane.direction / np.linalg.norm(plane.direction)
     steps = _rotation_steps(config)
     voxel = np.repeat(p1, len(steps))
     theta = np.tile(steps, len(p1))
     n_v, _ = plane.normals(centres[p1])
-    x = np.repeat(sign[:, None] * n_v, len(steps), axis=0)
+    start = np.repeat(sign[:, None] * n_v, len(steps), axis=0)
     offset = centres[voxel] - plane.point
     offset -= (offset @ up)[:, None] * up
-    reach = np.linalg.norm(offset, axis=1)
-    width = np.zeros(len(voxel))
-    for _ in range(12):  # w depends on x continuously here: a contraction by ~w/(2r) a step
-        # x: horizontal, (P1 − b)·x = −w/2, the solution nearest the current x
-        side = _horizontal(x - ((x * offset).sum(1) / reach**2)[:, None] * offset, up)
-        lean = np.arcsin(np.clip(-0.5 * width / np.maximum(reach, 1e-9), -1, 1))
-        x = np.cos(lean)[:, None] * side + np.sin(lean)[:, None] * (offset / reach[:, None])
+    reach = np.maximum(np.linalg.norm(offset, axis=1), 1e-9)
+    toward = offset / reach[:, None]
+    side = _horizontal(start - (start * toward).sum(1)[:, None] * toward, up)
+
+    def evaluate(lean: Array, which: NDArray[np.int64]
+                 ) -> tuple[Array, Candidates, NDArray[np.int64]]:
+        """The candidates ``which`` with their closing axes turned by ``lean``, and the
+        voxel finger 2 stops at for each (−1 where rejected before)."""
+        x = np.cos(lean)[:, None] * side[which] + np.sin(lean)[:, None] * toward[which]
         z0, y0 = reference_axes(x, gravity)
-        frames = Frames(voxel, x, z0, y0)
+        frames = Frames(voxel[which], x, z0, y0)
         code, pairs = _frame_pairs(centres, frames, config)
         live = np.flatnonzero(code == Reject.NONE)
-        found = _explicit(pairs, normals, frames, live, np.arange(live.size), theta[live], config)
-        f1, width_now = np.full(len(voxel), np.inf), np.full(len(voxel), np.nan)
-        contacts, reject = np.zeros(len(voxel), dtype=np.int64), code.copy()
-        f1[live], width_now[live], contacts[live] = found.f1, found.width, found.contacts
-        reject[live] = found.reject
-        cand = Candidates(np.arange(len(voxel)), theta, f1, width_now, contacts, reject)
-        new_width = np.nan_to_num(cand.width, nan=0.0)
-        settled = np.allclose(new_width, width, rtol=0, atol=1e-10)
-        width = new_width
-        if settled:
+        found, far = _explicit_with_farthest(pairs, normals, frames, live, np.arange(live.size),
+                                             theta[which][live], config, True)
+        n = len(which)
+        f1, width = np.full(n, np.inf), np.full(n, np.nan)
+        contacts, reject = np.zeros(n, dtype=np.int64), code.copy()
+        farthest = np.full(n, -1, dtype=np.int64)
+        f1[live], width[live], contacts[live] = found.f1, found.width, found.contacts
+        reject[live], farthest[live] = found.reject, far
+        return x, Candidates(which, theta[which], f1, width, contacts, reject), farthest
+
+    count = len(voxel)
+    everyone = np.arange(count)
+    x_final = side.copy()
+    _, cand, farthest = evaluate(np.zeros(count), everyone)
+    f1, width, contacts, reject = cand.f1, cand.width, cand.contacts, cand.reject.copy()
+    todo = everyone[reject == Reject.NONE]
+    for _ in range(3):  # one step settles nearly all; the rest flip between voxels
+        if todo.size == 0:
             break
-    return frames, cand
+        # finger 2 stops at voxel q: w(λ) = q·x(λ) = A cos λ + B sin λ; solve w = w(λ(w))
+        q = centres[farthest[todo]] - centres[voxel[todo]]
+        big_a = np.einsum("ij,ij->i", q, side[todo])
+        big_b = np.einsum("ij,ij->i", q, toward[todo])
+        r = reach[todo]
+        target = big_a / np.sqrt((1 + big_b / (2 * r)) ** 2 + (big_a / (2 * r)) ** 2)
+        lean = np.arcsin(np.clip(-0.5 * target / r, -1.0, 1.0))
+        x, cand, far = evaluate(lean, todo)
+        x_final[todo] = x
+        f1[todo], width[todo], contacts[todo] = cand.f1, cand.width, cand.contacts
+        reject[todo], farthest[todo] = cand.reject, far
+        found = np.nan_to_num(cand.width, nan=0.0)
+        settled = (cand.reject != Reject.NONE) | (np.abs(found - target) <= 1e-10)
+        todo = todo[~settled]
+    reject[todo] = Reject.UNREACHABLE  # the farthest voxel kept changing: no exact x
+    good = reject == Reject.NONE
+    z0, y0 = reference_axes(x_final, gravity)
+    return Frames(voxel, x_final, z0, y0), Candidates(
+        everyone, theta, np.where(good, f1, np.inf), np.where(good, width, np.nan), contacts,
+        reject)

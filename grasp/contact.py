@@ -126,6 +126,8 @@ class ContactResult:
     width: Array
     contacts: NDArray[np.int64]
     reject: NDArray[np.int8]
+    farthest: NDArray[np.int64] | None = None
+    """Per candidate, a surface voxel at depth d2 (finger 2's stop), when asked for."""
 
 
 def evaluate_contacts(
@@ -135,6 +137,7 @@ def evaluate_contacts(
     cos: Array,
     sin: Array,
     config: PlannerConfig,
+    want_farthest: bool = False,
 ) -> ContactResult:
     """F1 for every rotation (rows of ``cos``/``sin``) of every group.
 
@@ -185,4 +188,11 @@ def evaluate_contacts(
     f1 = np.full(d2.shape, np.inf)
     safe = np.maximum(contacts, 1)
     f1[ok] = np.where(contacts[ok] >= s0, 1.0, np.exp(s0 / safe[ok]))
-    return ContactResult(f1, np.where(ok, d2, np.nan), contacts, reject)
+    farthest = None
+    if want_farthest:
+        r, e = np.nonzero(foot & (d >= d2[:, group]))
+        cell, first = np.unique(r * groups + group[e], return_index=True)
+        farthest = np.full(cells, -1, dtype=np.int64)
+        farthest[cell] = pairs.voxel[e[first]]
+        farthest = farthest.reshape(rotations, groups)
+    return ContactResult(f1, np.where(ok, d2, np.nan), contacts, reject, farthest)
