@@ -1,7 +1,7 @@
 """Benchmarks of the planner against the seed paper (METHOD.md §4): Table 1, Fig. 6/7,
 scaling with the number of voxels, peak memory on a large cloud.
 
-Times are medians of repeated warm runs on one core (BLAS/OpenMP threads pinned to one
+Times are medians (and minima) of repeated warm runs on one core (BLAS/OpenMP threads pinned to one
 before numpy loads, and the process pinned to one CPU where the OS allows), cloud in,
 ranked grasps out, voxelisation included. The paper's times are for a Pentium IV 2.8 GHz.
 """
@@ -47,13 +47,18 @@ def progress(message: str) -> None:
 
 def timed_plan(cloud: OrientedCloud, repeats: int, **kwargs) -> tuple[PlanResult, float]:
     """The plan and the median wall time (s) of ``repeats`` warm runs."""
+    result, times = _timed(cloud, repeats, **kwargs)
+    return result, statistics.median(times)
+
+
+def _timed(cloud: OrientedCloud, repeats: int, **kwargs) -> tuple[PlanResult, list[float]]:
     result = plan(cloud, **kwargs)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         result = plan(cloud, **kwargs)
         times.append(time.perf_counter() - t0)
-    return result, statistics.median(times)
+    return result, times
 
 
 def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
@@ -61,14 +66,16 @@ def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
     for name, paper in PAPER_TIME_S.items():
         progress(f"table1: {name} …")
         cloud = make_shape(name, noise=noise, seed=seed)
-        result, seconds = timed_plan(cloud, repeats, table=TABLE)
+        result, times = _timed(cloud, repeats, table=TABLE)
+        seconds = statistics.median(times)
         full = plan(cloud, table=TABLE, exhaustive=True)
         best = result.grasps[0].to_json() if result.grasps else None
         with_arm, arm_seconds = timed_plan(cloud, repeats, table=TABLE, reach=_paper_arm())
         rows.append({
             "model": name, "oriented_points": len(cloud), "voxels": result.model.voxels,
             "solid_voxels": result.model.solid_voxels, "candidates": result.candidates,
-            "feasible": full.feasible, "time_s": seconds, "paper_time_s": paper,
+            "feasible": full.feasible, "time_s": seconds, "time_min_s": min(times),
+            "paper_time_s": paper,
             "paper_voxels": PAPER_VOXELS[name], "speedup": paper / seconds if paper else None,
             "best": best, "time_arm_s": arm_seconds, "arm_ratio": arm_seconds / seconds,
             "grasps_with_arm": len(with_arm.grasps),

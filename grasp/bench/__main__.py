@@ -74,7 +74,8 @@ def _demo(out: str) -> None:
 
 def _print_table1(rows: list[dict]) -> None:
     print(f"{'model':<12} {'points':>7} {'voxels':>7} {'(paper)':>7} {'solid':>6} {'cands':>6} "
-          f"{'feasible':>8} {'time ms':>8} {'paper ms':>8} {'speed-up':>8} {'arm ×':>6}  "
+          f"{'feasible':>8} {'time ms':>8} {'min ms':>7} {'paper ms':>8} {'speed-up':>8} "
+          f"{'arm ×':>6}  "
           f"best F (S, width)")
     for r in rows:
         paper = f"{r['paper_time_s'] * 1000:.0f}" if r["paper_time_s"] else "—"
@@ -84,11 +85,13 @@ def _print_table1(rows: list[dict]) -> None:
         best = f"{b['F']:.3g} ({b['contacts']}, {b['width'] * 1000:.1f} mm)" if b else "none"
         print(f"{r['model']:<12} {r['oriented_points']:>7} {r['voxels']:>7} {pv:>7} "
               f"{r['solid_voxels']:>6} {r['candidates']:>6} {r['feasible']:>8} "
-              f"{r['time_s'] * 1000:>8.2f} {paper:>8} {speed:>8} {r['arm_ratio']:>6.2f}  {best}")
+              f"{r['time_s'] * 1000:>8.2f} {r['time_min_s'] * 1000:>7.2f} {paper:>8} {speed:>8} "
+              f"{r['arm_ratio']:>6.2f}  {best}")
         if "coarse" in r:
             c = r["coarse"]
             print(f"{'  @ 10 mm':<12} {'':>7} {c['voxels']:>7} {pv:>7} {'':>6} {'':>6} {'':>8} "
-                  f"{c['time_s'] * 1000:>8.2f} {paper:>8} {r['paper_time_s'] / c['time_s']:>7.0f}×")
+                  f"{c['time_s'] * 1000:>8.2f} {'':>7} {paper:>8} "
+                  f"{r['paper_time_s'] / c['time_s']:>7.0f}×")
 
 
 def main(argv: list[str] | None = None) -> int:
