@@ -53,18 +53,17 @@ def below_table(
 
 
 def hand_collides(
-    poses: Array, width: Array, solid: Array, table: float | None, config: PlannerConfig,
+    poses: Array, width: Array, solid: Array, config: PlannerConfig,
     chunk_elements: int = 1 << 19,
 ) -> NDArray[np.bool_]:
-    """True where the hand at ``poses`` (C×4×4 grasp frames) hits the object or the table.
+    """True where the hand at ``poses`` (C×4×4 grasp frames) hits the object's voxels
+    (the table is :func:`below_table`'s).
 
     All boxes share the slab |y| ≤ pad_width/2 + m and lie at z ≤ L/2 + m; the hand is
     symmetric in x, so the boxes are tested on |x|. Poses go in chunks that keep the
     pose × voxel arrays in cache.
     """
     hit = np.zeros(len(poses), dtype=bool)
-    if table is not None:
-        hit |= below_table(poses, width, table, config)
     if len(poses) == 0:
         return hit
     hand, m = config.hand, config.margin

@@ -211,7 +211,7 @@ def plan(
         t0 = time.perf_counter()
         poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
                             cand.angle[idx], cand.width[idx])
-        hits = hand_collides(poses, cand.width[idx], model.solid_centres, None, config)
+        hits = hand_collides(poses, cand.width[idx], model.solid_centres, config)
         reject[idx[hits]] = Reject.HAND_COLLIDES
         idx, poses = idx[~hits], poses[~hits]
         t1 = time.perf_counter()
