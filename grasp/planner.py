@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp.balance import gravity_balance
-from grasp.candidates import Candidates, make_candidates
+from grasp.candidates import Candidates, Frames, make_candidates
 from grasp.cloud import CloudError, OrientedCloud
 from grasp.collision import below_table, hand_collides
 from grasp.config import PlannerConfig
@@ -180,13 +180,11 @@ def plan(
     alive = np.flatnonzero(reject == Reject.NONE)
     t_f2 = time.perf_counter()
 
+    pose_of = _PoseMaker(centres, frames, cand)
     if table is not None and alive.size:
         # The table test is a few corners a candidate: run it on all of them up front, so
         # that the best-first search does not spend its object tests on grasps in the table.
-        f = cand.frame[alive]
-        poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
-                            cand.angle[alive], cand.width[alive])
-        low = below_table(poses, cand.width[alive], table, config)
+        low = below_table(pose_of(alive), cand.width[alive], table, config)
         reject[alive[low]] = Reject.HAND_COLLIDES
         alive = alive[~low]
     t_table = time.perf_counter()
@@ -194,56 +192,11 @@ def plan(
     m_alive = moment[cand.frame[alive]]
     order = alive[np.lexsort((cand.angle[alive], cand.frame[alive], m_alive,
                               -cand.contacts[alive], base))]
-    bound = (config.w1 * cand.f1 + config.w2 * f2)  # lower bound of F before F3
-    found_idx: list[NDArray[np.int64]] = []
-    found_pose: list[Array] = []
-    found_f3: list[Array] = []
-    kept: list[int] = []
-    t_col = t_reach = 0.0
-    evaluated = 0
-    lo, size = 0, min(batch, 32)
-    while lo < len(order):
-        idx = order[lo:lo + size]
-        lo += len(idx)
-        size = min(2 * size, batch)  # small first: the best grasps are usually near the top
-        evaluated += len(idx)
-        f = cand.frame[idx]
-        t0 = time.perf_counter()
-        poses = grasp_poses(centres[frames.p1[f]], frames.x[f], frames.z0[f], frames.y0[f],
-                            cand.angle[idx], cand.width[idx])
-        hits = hand_collides(poses, cand.width[idx], model.solid_centres, config)
-        reject[idx[hits]] = Reject.HAND_COLLIDES
-        idx, poses = idx[~hits], poses[~hits]
-        t1 = time.perf_counter()
-        f3 = np.zeros(len(idx))
-        if reach is not None and len(idx):
-            f3 = np.asarray(reach.evaluate(poses), dtype=np.float64)
-            if f3.shape != (len(idx),):
-                raise ValueError(f"reach term returned shape {f3.shape}, expected ({len(idx)},)")
-            out = ~(f3 >= 0) | ~(f3 < np.inf)
-            reject[idx[out]] = Reject.UNREACHABLE
-            idx, poses, f3 = idx[~out], poses[~out], f3[~out]
-        t_col += t1 - t0
-        t_reach += time.perf_counter() - t1
-        found_idx.append(idx)
-        found_pose.append(poses)
-        found_f3.append(f3)
-        if exhaustive or lo >= len(order):
-            continue
-        all_idx = np.concatenate(found_idx)
-        score = bound[all_idx] + config.w3 * np.concatenate(found_f3)
-        kept = _dedupe_order(np.concatenate(found_pose), _rank(all_idx, score, cand, moment),
-                             config.voxel_size, config.dedupe_angle, top)
-        if len(kept) == top:
-            # Every untested candidate ranks at or after the next one (F3 ≥ 0): stop when
-            # the worst kept grasp ranks strictly before it.
-            nxt, worst = order[lo], all_idx[kept[-1]]
-            if _key(score[kept[-1]], worst, cand, moment) < _key(bound[nxt], nxt, cand, moment):
-                break
+    bound = config.w1 * cand.f1 + config.w2 * f2  # F before F3: a lower bound of F
+    search = _best_first(order, bound, pose_of, cand, moment, model.solid_centres, reach,
+                         reject, config, top, batch, exhaustive)
+    idx, poses, f3, evaluated, t_col, t_reach = search
     t_rank0 = time.perf_counter()
-    idx = np.concatenate(found_idx) if found_idx else np.zeros(0, dtype=np.int64)
-    poses = np.concatenate(found_pose) if found_pose else np.zeros((0, 4, 4))
-    f3 = np.concatenate(found_f3) if found_f3 else np.zeros(0)
     score = bound[idx] + config.w3 * f3
     kept = _dedupe_order(poses, _rank(idx, score, cand, moment), config.voxel_size,
                          config.dedupe_angle, top)
@@ -274,6 +227,75 @@ def plan(
         evaluated=evaluated, exhaustive=complete, rejected=rejected,
         reason=None if grasps else _reason(rejected, candidates, config), timing=timing,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _PoseMaker:
+    """Grasp poses (METHOD.md §5) of candidates by index."""
+
+    centres: Array
+    frames: Frames
+    cand: Candidates
+
+    def __call__(self, idx: NDArray[np.int64]) -> Array:
+        f = self.cand.frame[idx]
+        fr = self.frames
+        return grasp_poses(self.centres[fr.p1[f]], fr.x[f], fr.z0[f], fr.y0[f],
+                           self.cand.angle[idx], self.cand.width[idx])
+
+
+def _best_first(
+    order: NDArray[np.int64], bound: Array, pose_of: _PoseMaker, cand: Candidates,
+    moment: Array, solid: Array, reach: ReachTerm | None, reject: NDArray[np.int8],
+    config: PlannerConfig, top: int, batch: int, exhaustive: bool,
+) -> tuple[NDArray[np.int64], Array, Array, int, float, float]:
+    """Hand collision and reach on ``order`` (best F1 + F2 first), in growing batches.
+
+    Stops once the ``top`` best distinct grasps are certain: F3 ≥ 0, so every untested
+    candidate ranks at or after the next one, and the worst kept grasp ranks strictly
+    before it. Marks rejections in ``reject``. Returns the feasible candidates (indices,
+    poses, F3), how many were checked, and the seconds spent on collision and on reach.
+    """
+    found_idx: list[NDArray[np.int64]] = [np.zeros(0, dtype=np.int64)]
+    found_pose: list[Array] = [np.zeros((0, 4, 4))]
+    found_f3: list[Array] = [np.zeros(0)]
+    t_col = t_reach = 0.0
+    lo, size = 0, min(batch, 32)
+    while lo < len(order):
+        idx = order[lo:lo + size]
+        lo += len(idx)
+        size = min(2 * size, batch)  # small first: the best grasps are usually near the top
+        t0 = time.perf_counter()
+        poses = pose_of(idx)
+        hits = hand_collides(poses, cand.width[idx], solid, config)
+        reject[idx[hits]] = Reject.HAND_COLLIDES
+        idx, poses = idx[~hits], poses[~hits]
+        t1 = time.perf_counter()
+        f3 = np.zeros(len(idx))
+        if reach is not None and len(idx):
+            f3 = np.asarray(reach.evaluate(poses), dtype=np.float64)
+            if f3.shape != (len(idx),):
+                raise ValueError(f"reach term returned shape {f3.shape}, expected ({len(idx)},)")
+            out = ~(f3 >= 0) | ~(f3 < np.inf)
+            reject[idx[out]] = Reject.UNREACHABLE
+            idx, poses, f3 = idx[~out], poses[~out], f3[~out]
+        t_col += t1 - t0
+        t_reach += time.perf_counter() - t1
+        found_idx.append(idx)
+        found_pose.append(poses)
+        found_f3.append(f3)
+        if exhaustive or lo >= len(order):
+            continue
+        all_idx = np.concatenate(found_idx)
+        score = bound[all_idx] + config.w3 * np.concatenate(found_f3)
+        kept = _dedupe_order(np.concatenate(found_pose), _rank(all_idx, score, cand, moment),
+                             config.voxel_size, config.dedupe_angle, top)
+        if len(kept) == top:
+            nxt, worst = order[lo], all_idx[kept[-1]]
+            if _key(score[kept[-1]], worst, cand, moment) < _key(bound[nxt], nxt, cand, moment):
+                break
+    return (np.concatenate(found_idx), np.concatenate(found_pose), np.concatenate(found_f3),
+            lo, t_col, t_reach)
 
 
 def _key(score: float, i: int, cand: Candidates, moment: Array) -> tuple:
