@@ -1,10 +1,24 @@
 #!/usr/bin/env bash
 # Set up (scripts/setup.sh) and run the main job. Until the robot's pick task exists, that
-# is the grasp planner's demonstration on the seed paper's shapes: it prints Table 1 beside
-# the paper's numbers and writes pictures (best grasps per shape, the Fig. 6/7 profile) and
-# the clouds to out/demo/ (or the folder given as the first argument).
+# is the planner's demonstration on the seed paper's shapes (Table 1 beside the paper's
+# numbers, pictures of the best grasps, the Fig. 6/7 profile), then the chain the robot
+# will run, through the same command lines a user has: render an orbit of the wrist camera
+# around the paper's box, model it from the images, plan the grasp for the Katana 200 mm
+# away. Everything goes to out/demo/ (or the folder given as the first argument).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-exec .venv/bin/python -m grasp.bench demo --out "${1:-out/demo}"
+out=${1:-out/demo}
+py=.venv/bin/python
+
+$py -m grasp.bench demo --out "$out"
+
+echo "== orbit, model, plan: the paper's box seen by the wrist camera" >&2
+$py -m sim_stubs.camera "$out/orbit" --object box --views 36 --rings 2 --pose-noise 0.001,0.0035
+$py -m perception model "$out/orbit" --camera "$out/orbit/CAMERA.json" \
+    --poses "$out/orbit/POSES.json" --roi=0,0,0.03,0.12 --out "$out/box-seen.ply" \
+    --debug-dir "$out/orbit-debug"
+$py -m grasp plan "$out/box-seen.ply" --table 0 --arm-base=-0.2,0,0.2015,0 \
+    --render "$out/box-seen-katana.png"
+echo "pictures and clouds in $out/" >&2
