@@ -166,14 +166,22 @@ def evaluate_contacts(
     behind = per_candidate(r, e, behind_rows) > 0
     d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
     r, e = np.nonzero(foot[:, near_rows])
-    near1 = per_candidate(r, e, near_rows)
+    near1 = per_candidate(r, e, near_rows)  # every candidate has P1 itself here
     hit = foot[:, far_rows] & (d_row[far_rows] >= d2[:, group[far_rows]] - delta)
     r, e = np.nonzero(hit)
-    far = per_candidate(r, e, far_rows)
-    # A far contact that is also within δ of finger 1 (a thin part) counts for both pads.
+    # Hits come rotation by rotation, rows in group order: each candidate's are contiguous,
+    # so one reduceat gives finger 2's contact count and normal sum per candidate.
+    cell = r * groups + group[far_rows[e]]
+    far = np.zeros(cells)
+    sums = np.zeros((cells, 3))
+    if cell.size:
+        first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+        owner = cell[first]
+        far[owner] = np.diff(np.r_[first, cell.size])
+        sums[owner] = np.add.reduceat(normals[pairs.voxel[far_rows]][e], first, axis=0)
+    far = far.reshape(rotations, groups)
+    sums = sums.reshape(rotations, groups, 3)
     contacts = np.rint(near1 + far).astype(np.int64)
-    n = normals[pairs.voxel[far_rows[e]]]
-    sums = np.stack([per_candidate(r, e, far_rows, n[:, k]) for k in range(3)], -1)
     length = np.linalg.norm(sums, axis=-1)
     facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
 
