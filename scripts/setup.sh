@@ -2,11 +2,13 @@
 # Set up a fresh Debian/Ubuntu machine for this project: the Debian libraries that
 # open3d (libusb) and headless MuJoCo rendering (EGL / OSMesa) load at run time, a
 # virtual environment in .venv, and the project with its [sim] and [dev] extras.
+# With --browser also Debian's Chromium, which the tablet page's tests drive headless.
 # Idempotent: a second run only checks. Run as root or as a user with sudo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 DEBS=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libgomp1 python3-venv)
+if [ "${1:-}" = "--browser" ]; then DEBS+=(chromium fonts-dejavu-core); fi
 
 as_root() {
   if [ "$(id -u)" -eq 0 ]; then "$@"; elif command -v sudo >/dev/null; then sudo "$@"; else

@@ -3,7 +3,7 @@
 # collected") is turned into a failure: a suite that runs nothing must not pass.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh || exit 1
+bash scripts/setup.sh --browser || exit 1
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 .venv/bin/python -m pytest "$@"
 rc=$?
