@@ -31,8 +31,12 @@ def _box(lo: NDArray, hi: NDArray, pose: NDArray) -> list[NDArray]:
 
 def hand_boxes(grasp: Grasp, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
     """Fingers (closed at the grasp width) and palm in the grasp frame, no margins."""
+    return _boxes(grasp.width, hand)
+
+
+def _boxes(width: float, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
     hw, hl, t = hand.pad_width / 2, hand.pad_length / 2, hand.finger_thickness
-    w = grasp.width / 2
+    w = width / 2
     px = hand.palm_width / 2
     return [
         (np.array([-w - t, -hw, -hl]), np.array([-w, hw, hl])),
@@ -98,6 +102,51 @@ def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int =
              f"(S = {best.contacts}, width {best.width * mm:.1f} mm)" if best
              else f"no feasible grasp: {result.reason}")
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def render_grasp(cloud, model, pose: NDArray | None, width: float | None,
+                 path: str | os.PathLike[str], *, hand: HandGeometry | None = None,
+                 table: float | None = None, title: str = "") -> None:
+    """Write a PNG of one grasp (or none): the cloud's points, the voxel model when given,
+    the hand's boxes at ``pose`` (grasp frame, m) closed to ``width``; two views."""
+    hand = hand or HandGeometry()
+    mm = 1000.0
+    fig = plt.figure(figsize=(12, 6), dpi=90)
+    pts = cloud.points[:: max(1, len(cloud) // 3000)] * mm
+    for k, (elev, azim) in enumerate(((25, -60), (5, 0))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=0.5, c="0.4", alpha=0.5)
+        if model is not None and model.voxels:
+            faces = _voxel_faces(model.surface_centres * mm, model.voxel_size * mm)
+            ax.add_collection3d(Poly3DCollection(faces, facecolors=(0.2, 0.4, 0.8, 0.25),
+                                                 edgecolors=(0, 0, 0, 0.05), linewidths=0.2))
+        lo, hi = pts.min(axis=0) - 30, pts.max(axis=0) + 30
+        if pose is not None:
+            scaled = np.array(pose, dtype=float)
+            scaled[:3, 3] *= mm
+            polys = []
+            for blo, bhi in _boxes(float(width), hand):
+                polys += _box(blo * mm, bhi * mm, scaled)
+            ax.add_collection3d(Poly3DCollection(polys, facecolors="tab:red", alpha=0.4,
+                                                 edgecolors="tab:red", linewidths=0.5))
+            every = np.concatenate(polys)
+            lo, hi = np.minimum(lo, every.min(axis=0)), np.maximum(hi, every.max(axis=0))
+        if table is not None:
+            xx, yy = np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])
+            ax.plot_surface(xx, yy, np.full_like(xx, table * mm), color="0.7", alpha=0.3)
+        span, mid = (hi - lo).max() / 2, (hi + lo) / 2
+        ax.set_xlim(mid[0] - span, mid[0] + span)
+        ax.set_ylim(mid[1] - span, mid[1] + span)
+        ax.set_zlim(mid[2] - span, mid[2] + span)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_xlabel("x mm")
+        ax.set_ylabel("y mm")
+        ax.set_zlabel("z mm")
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

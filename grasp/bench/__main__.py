@@ -6,8 +6,8 @@ import json
 import sys
 from dataclasses import asdict
 
+from common.cli import OneLineParser, bounded_float, fail, float_list
 from grasp.bench import memory, pin_one_core, profile, progress, scaling, table1
-from grasp.cliutil import OneLineParser
 
 PROG = "python -m grasp.bench"
 
@@ -94,6 +94,31 @@ def _print_table1(rows: list[dict]) -> None:
                   f"{r['paper_time_s'] / c['time_s']:>7.0f}×")
 
 
+def _physics(args) -> int:
+    from grasp.bench.physics import PLANNERS, print_report, run, settings_text, summary
+    from grasp.config import ConfigError, load_config
+
+    if args.seeds < 1:
+        fail(PROG, "--seeds must be at least 1")
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        fail(PROG, str(exc))
+    planners = tuple(p for p in PLANNERS if p in (args.planner or PLANNERS))
+    try:
+        trials = run(args.objects, args.seeds, args.squeeze, args.friction, planners,
+                     args.arm_base, config, args.pictures, progress)
+    except ValueError as exc:
+        fail(PROG, str(exc))
+    text = settings_text(args.seeds, args.squeeze, args.friction, args.arm_base, config)
+    if args.json:
+        print(json.dumps({"settings": text, **summary(trials),
+                          "trials": [asdict(t) for t in trials]}, indent=1))
+    else:
+        print_report(trials, text)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog=PROG, description="Planner benchmarks against the seed paper.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -112,8 +137,29 @@ def main(argv: list[str] | None = None) -> int:
     m = sub.add_parser("memory", help="peak memory planning on a 100,000-point cloud")
     m.add_argument("--json", action="store_true")
     m.add_argument("--points", type=int, default=100_000)
+    ph = sub.add_parser("physics", help="lift-and-shake test in MuJoCo: planner vs baselines")
+    ph.add_argument("--json", action="store_true")
+    ph.add_argument("--objects", nargs="+", default=None, metavar="NAME",
+                    help="objects of the set (default: all)")
+    ph.add_argument("--seeds", type=int, default=2, help="random poses per object (default 2)")
+    ph.add_argument("--squeeze", type=bounded_float(0.0, 1000.0), default=25.0, metavar="N",
+                    help="force limit per pad (N, default 25)")
+    ph.add_argument("--friction", type=bounded_float(0.0, 5.0), default=0.8, metavar="MU",
+                    help="friction coefficient of object, pads and table (default 0.8)")
+    ph.add_argument("--planner", nargs="+", default=None, metavar="NAME",
+                    choices=("planner", "random-antipodal", "top-down-centroid"),
+                    help="planners to run (default: the planner and both baselines)")
+    ph.add_argument("--arm-base", type=float_list(4, "--arm-base"), default=None,
+                    metavar="X,Y,Z,YAW",
+                    help="the Katana's base relative to the object (m, rad), e.g. "
+                         "-0.2,0,0.2015,0: adds its reach to every planner")
+    ph.add_argument("--config", default=None, metavar="FILE.toml")
+    ph.add_argument("--pictures", default=None, metavar="DIR",
+                    help="write a picture of each trial that is not firm")
     args = parser.parse_args(argv)
     pin_one_core()
+    if args.command == "physics":
+        return _physics(args)
 
     if args.command == "table1":
         rows = table1(max(1, args.repeats), noise=args.noise)
