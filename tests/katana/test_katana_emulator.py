@@ -70,7 +70,7 @@ def test_refusal_before_calibration_both_styles() -> None:
     assert ask(emu, p.set_motor(1, p.MOTOR_FREEZE, here)).ok  # motors on where they are
     emu, _ = make(calibrated=False, faults=Faults(refuse_style="error"))
     raw = emu.respond(p.set_motor(1, p.MOTOR_ON, 0).payload)
-    assert raw == p.reply_frame(bytes((192, ord("C"))) + struct.pack(">b", -1))
+    assert raw == bytes.fromhex("c0 50 00")  # 192 and its CRC: the 3-byte error frame
     text = ask(emu, p.error_text())
     assert (text.command, text.code, text.axis) == (ord("C"), -1, 1)
     assert "not calibrated" in text.text
@@ -174,8 +174,8 @@ def test_faults_silence_corrupt_drop() -> None:
 
 def test_unknown_and_malformed_commands_get_the_error_frame() -> None:
     emu, _ = make()
-    assert emu.respond(b"Q")[:2] == bytes((192, ord("Q")))
-    assert emu.respond(b"C\x01")[:2] == bytes((192, ord("C")))  # too short
+    assert emu.respond(b"Q") == bytes.fromhex("c0 50 00")
+    assert emu.respond(b"C\x01") == bytes.fromhex("c0 50 00")  # too short
     assert emu.respond(b"N\x07\x00")[0] == 192
     assert ask(emu, p.error_text()).code == -13
 
