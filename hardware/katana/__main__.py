@@ -5,8 +5,10 @@
 
 URL: anything `serial.serial_for_url` opens (/dev/ttyUSB0, a pty, socket://host:port,
 loop://). Joint angles in ROS-convention radians. Exit 0 on success; 1 on a device error
-(timeout, CRC, crash, refusal: one line on stderr); 2 on bad arguments, including a
-joint target outside the arm model's limits (checked before the port is opened).
+(timeout, CRC, crash, refusal, a port that cannot be opened or is lost mid-command: one
+line on stderr); 2 on bad arguments (one line), including a URL no serial handler knows
+(``foo://x``), a timeout that is not a positive finite number, and a joint target outside
+the arm model's limits (checked before the port is opened). docs/API.md, "Command line".
 """
 
 from __future__ import annotations
@@ -17,21 +19,21 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-import serial
+from common.cli import OneLineParser, bounded_float
 
 from .arm import ArmState, Katana
-from .errors import KatanaError, TargetOutOfRange
+from .errors import BadPortUrl, DeviceLost, KatanaError, TargetOutOfRange
 from .model import ArmModel, load_model
 
 EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
+    common = OneLineParser(add_help=False)
     common.add_argument(
         "--json", action="store_true", default=argparse.SUPPRESS, help="machine output on stdout"
     )
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m hardware.katana",
         parents=[common],
         description="Drive a Katana arm over its serial link.",
@@ -40,19 +42,21 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--model", help="arm model TOML (default: the packaged 6M180)")
     ap.add_argument(
         "--timeout",
-        type=float,
+        type=bounded_float(0.0, 3600.0),
         default=None,
         metavar="S",
         help="how long a move, calibration or gripper action may take",
     )
     ap.add_argument(
         "--read-timeout",
-        type=float,
+        type=bounded_float(0.0, 60.0),
         default=0.3,
         metavar="S",
         help="reply timeout per serial exchange (default 0.3 s, as KNI)",
     )
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = ap.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
+    )
     sub.add_parser("info", parents=[common], help="firmware version and identification")
     sub.add_parser("calibrate", parents=[common], help="calibrate (the model's style)")
     sub.add_parser("read", parents=[common], help="encoders, joint angles and flags")
@@ -120,21 +124,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"katana: target out of range: {e}", file=sys.stderr)
             return EXIT_USAGE
     try:
-        with Katana.open(args.port, model=model, timeout=args.read_timeout) as arm:
+        arm = Katana.open(args.port, model=model, timeout=args.read_timeout)
+    except BadPortUrl as e:
+        ap.error(f"--port: {e}")
+    except DeviceLost as e:
+        return _fail(f"cannot use port {args.port}: {e}", e, as_json)
+    try:
+        with arm:
             result = _run(arm, args)
     except TargetOutOfRange as e:
         print(f"katana: target out of range: {e}", file=sys.stderr)
         return EXIT_USAGE
     except KatanaError as e:
-        print(f"katana: {type(e).__name__}: {e}", file=sys.stderr)
-        if as_json:
-            print(json.dumps({"error": type(e).__name__, "message": str(e)}))
-        return EXIT_DEVICE
-    except (serial.SerialException, OSError) as e:
-        print(f"katana: cannot use port {args.port}: {e}", file=sys.stderr)
-        return EXIT_DEVICE
+        return _fail(f"{type(e).__name__}: {e}", e, as_json)
     _print(result, as_json)
     return EXIT_OK
+
+
+def _fail(message: str, error: KatanaError, as_json: bool) -> int:
+    """One line on stderr (and the error as JSON on stdout with --json): exit 1."""
+    print(f"katana: {' '.join(message.split())}", file=sys.stderr)
+    if as_json:
+        print(json.dumps({"error": type(error).__name__, "message": str(error)}))
+    return EXIT_DEVICE
 
 
 if __name__ == "__main__":

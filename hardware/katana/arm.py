@@ -6,10 +6,19 @@ Every target is range-checked against the arm model (joint limits in rad, encode
 in ticks, speed limit) before anything is sent. Joint angles are ROS-convention radians
 (`model`); encoders are ticks; times are seconds.
 
+A noisy line does not break a command: `C` targets are resent on a bad or lost reply
+(they are absolute, so a repeat changes nothing) for up to `TARGET_ROUNDS` rounds of the
+transport's tries; a wait tolerates up to `MAX_READ_FAILURES` failed reads in a row.
+`stop()` freezes every motor whatever some replies do: it tries every motor, retries
+each, reads back flags and positions until every motor is confirmed still, and names the
+motors it could not confirm (`StopUnconfirmed`).
+
 Threading: each exchange holds the transport lock; command sequences (several frames that
 belong together, e.g. the five targets of a move) also hold the arm's command lock, so a
 concurrent state read may fall between two commands but never inside a frame. `stop()`
-may be called from any thread: it aborts a wait in progress (`MoveAborted`).
+may be called from any thread and does not wait for the command lock: it raises the stop
+flag first (a move sends no further target and its wait ends with `MoveAborted`), then
+freezes the motors.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,12 +37,15 @@ from . import protocol as p
 from . import trajectory
 from .errors import (
     CommandRefused,
+    DeviceLost,
     FirmwareError,
     KatanaError,
+    LinkError,
     MotorCrashed,
     MoveAborted,
     MoveTimeout,
     NotCalibrated,
+    StopUnconfirmed,
 )
 from .model import GRIPPER, NUM_JOINTS, NUM_MOTORS, ArmModel, default_model
 from .transport import READ_TIMEOUT, Transport
@@ -42,6 +55,11 @@ log = logging.getLogger(__name__)
 CALIBRATION_SEARCH = 32000  # ticks: a target beyond every mechanical stop
 ALL_MOTORS = tuple(range(1, NUM_MOTORS + 1))
 ARM_MOTORS = tuple(range(1, NUM_JOINTS + 1))
+TARGET_ROUNDS = 3  # rounds of the transport's tries for a `C` target (9 attempts in all)
+MAX_READ_FAILURES = 8  # failed state reads in a row that end a wait
+STOP_TIMEOUT = 5.0  # s for stop() to confirm every motor still
+STILL_TICKS = 3  # a motor moving less than this between two reads stands still
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -74,6 +92,16 @@ class ArmState:
 Reader = Callable[[], ArmState]
 
 
+@dataclass(frozen=True)
+class StopReport:
+    """What `stop()` did: `latency` (s from the call until every motor was confirmed
+    still), verification `rounds`, and the positions (ticks) it froze at."""
+
+    latency: float
+    rounds: int
+    encoders: tuple[int, ...]
+
+
 class Katana:
     """Driver of one Katana arm on a `Transport`."""
 
@@ -90,6 +118,7 @@ class Katana:
         self.calibration_poll = calibration_poll
         self._command_lock = threading.RLock()
         self._stop = threading.Event()
+        self._stop_lock = threading.Lock()  # one stop at a time; a move waits for it
 
     @classmethod
     def open(
@@ -100,6 +129,10 @@ class Katana:
 
     def close(self) -> None:
         self.transport.close()
+
+    def reopen(self) -> None:
+        """Open the serial URL again after `DeviceLost` (DeviceLost if it still fails)."""
+        self.transport.reopen()
 
     def __enter__(self) -> Katana:
         return self
@@ -153,14 +186,14 @@ class Katana:
     def motors_on(self) -> None:
         """Freeze every motor where it is (`C, SID, 8, current position`)."""
         with self._command_lock:
-            enc = self.read_encoders()
+            enc = self._retry(self.read_encoders)
             for sid in ALL_MOTORS:
                 self._set(sid, p.MOTOR_FREEZE, enc[sid - 1], what="motors on")
 
     def motors_off(self) -> None:
         """Switch every motor off (`C, SID, 0, position`): the arm goes limp."""
         with self._command_lock:
-            enc = self.read_encoders()
+            enc = self._retry(self.read_encoders)
             for sid in ALL_MOTORS:
                 self._set(sid, p.MOTOR_OFF, enc[sid - 1], what="motors off")
 
@@ -172,7 +205,7 @@ class Katana:
         stop is found by zero velocity (or msf 1), `C, SID+128, 8, encoder offset` sets
         the actual position, then the motor moves to its park position. Sending the
         search with the CALIB flag is an inference, checked against the emulator only."""
-        self._stop.clear()
+        self._begin_motion()
         deadline = time.monotonic() + timeout
         with self._command_lock:
             if self.model.calibration == "400":
@@ -184,7 +217,8 @@ class Katana:
                     self.calibration_poll,
                     "calibration",
                 )
-                crashed = [i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED]
+                flags = self._retry(self.read_flags)
+                crashed = [i + 1 for i, f in enumerate(flags) if f == p.MSF_CRASHED]
                 if crashed:
                     raise MotorCrashed(crashed)
             else:
@@ -195,7 +229,7 @@ class Katana:
         motor = self.model.motors[sid - 1]
         toward = CALIBRATION_SEARCH if motor.encoder_offset > 0 else -CALIBRATION_SEARCH
         self._set(sid, p.MOTOR_CALIBRATE, toward, what=f"calibration search of motor {sid}")
-        first = self.motor_state(sid).position
+        first = self._retry(lambda: self.motor_state(sid)).position
         # at the stop: the flag says so, or the motor has moved and stands still again
         self._wait_motor(
             sid,
@@ -230,7 +264,7 @@ class Katana:
         what: str,
     ) -> None:
         while True:
-            state = self.motor_state(sid)
+            state = self._retry(lambda: self.motor_state(sid))
             if state.msf == p.MSF_CRASHED:
                 raise MotorCrashed([sid])
             if done(state):
@@ -286,13 +320,16 @@ class Katana:
         self, targets: dict[int, int], wait: bool, timeout: float | None, reader: Reader | None
     ) -> dict[int, int]:
         with self._command_lock:
-            self._stop.clear()
-            start = self.read_encoders()
+            self._begin_motion()
+            start = self._retry(self.read_encoders)
             try:
                 for sid, enc in targets.items():
+                    if self._stop.is_set():
+                        raise MoveAborted("move stopped before all targets were sent")
                     self._set(sid, p.MOTOR_ON, enc, what="move", motion=True)
-            except KatanaError:
-                self._abort_motion()  # motors already started must not go on alone
+            except (KatanaError, ValueError) as e:
+                if not isinstance(e, MoveAborted | DeviceLost):
+                    self._abort_motion()  # motors already started must not go on alone
                 raise
         if wait:
             if timeout is None:
@@ -316,12 +353,12 @@ class Katana:
         segment and checked by position."""
         if self.model.trajectory == "G" and not wait:
             raise ValueError("Katana 300 (G) trajectories start segment by segment: wait=True")
-        start = self.read_encoders()
+        start = self._retry(self.read_encoders)
         plan = trajectory.plan(self.model, start, times, points, velocities)
         if timeout is None:
             timeout = 1.5 * plan.total_time + 2.0
         deadline = time.monotonic() + timeout
-        self._stop.clear()
+        self._begin_motion()
         if self.model.trajectory == "H":
             last = len(plan.segments) - 1
             exact = p.EXACT_HOLD | p.EXACT_NO_GRIPPER
@@ -349,19 +386,47 @@ class Katana:
         return plan
 
     def _upload(self, requests: Iterable[p.Request[p.Ack]]) -> None:
-        """Send segment uploads / starts under the command lock. On any failure clear
-        the move buffers and stop, so that no half-loaded trajectory can start later."""
+        """Send segment uploads and the start under the command lock. Nothing moves before
+        the last request (the others only fill the move buffers), so a bad or lost reply
+        to one of them clears the buffers and uploads everything again (`TARGET_ROUNDS`
+        times at most); a lost reply to the last one is resolved by reading the flags
+        (moving = started). On any other failure the buffers are cleared and the arm is
+        stopped, so that no half-loaded trajectory can start later."""
+        batch = list(requests)
         with self._command_lock:
-            try:
-                for request in requests:
-                    self._exchange_ack(request, "trajectory segment", motion=True)
-            except KatanaError:
+            for attempt in range(TARGET_ROUNDS):
                 try:
-                    self._set(0, p.CLEAR_MOVEBUFFER, 0, what="clear move buffers")
-                except KatanaError as e:
-                    log.error("could not clear the move buffers after a failed upload: %s", e)
-                self._abort_motion()
+                    self._send_batch(batch)
+                    return
+                except LinkError as e:
+                    self._clear_buffers()
+                    if attempt == TARGET_ROUNDS - 1:
+                        self._abort_motion()
+                        raise
+                    log.debug("katana: trajectory upload again after %s", e)
+                except (KatanaError, ValueError):
+                    self._clear_buffers()
+                    self._abort_motion()
+                    raise
+
+    def _send_batch(self, batch: Sequence[p.Request[p.Ack]]) -> None:
+        for k, request in enumerate(batch):
+            if self._stop.is_set():
+                raise MoveAborted("trajectory stopped before it started")
+            try:
+                self._exchange_ack(request, "trajectory segment", motion=True)
+            except LinkError:
+                if k == len(batch) - 1:
+                    flags = self._attempt(self.read_flags)
+                    if flags is not None and any(f in p.MOVING_FLAGS for f in flags):
+                        return  # the start was executed; only its reply was lost
                 raise
+
+    def _clear_buffers(self) -> None:
+        try:
+            self._set(0, p.CLEAR_MOVEBUFFER, 0, what="clear move buffers")
+        except KatanaError as e:
+            log.error("could not clear the move buffers after a failed upload: %s", e)
 
     def _abort_motion(self) -> None:
         """Best-effort stop after a failed command sequence (the original error wins)."""
@@ -383,8 +448,22 @@ class Katana:
         MoveTimeout (after stopping the arm)."""
         deadline = time.monotonic() + max(timeout, 0.0)
         tol = self.model.move_tolerance
+        failures = 0
         while True:
-            state = reader() if reader is not None else self.read_state()
+            try:
+                state = reader() if reader is not None else self.read_state()
+                failures = 0
+            except LinkError as e:  # a noisy line: try again, up to a limit
+                failures += 1
+                if failures >= MAX_READ_FAILURES or time.monotonic() > deadline:
+                    self._abort_motion()
+                    raise type(e)(
+                        f"{e}; {failures} state reads in a row failed during the "
+                        "move (the arm was stopped)"
+                    ) from e
+                if self._stop.wait(0 if reader is not None else self.poll_interval):
+                    raise MoveAborted("move stopped before reaching its target") from None
+                continue
             if state.crashed:
                 raise MotorCrashed(state.crashed)
             near = all(abs(state.encoders[s - 1] - e) <= tol for s, e in targets.items())
@@ -395,7 +474,7 @@ class Katana:
             if self._stop.is_set():
                 raise MoveAborted("move stopped before reaching its target")
             if time.monotonic() > deadline:
-                self.stop()
+                self._abort_motion()
                 raise MoveTimeout(
                     f"move not finished after {timeout:.1f} s (encoders {state.encoders}, "
                     f"targets {targets}); the arm was stopped"
@@ -403,27 +482,103 @@ class Katana:
             if reader is None and self._stop.wait(self.poll_interval):
                 raise MoveAborted("move stopped before reaching its target")
 
-    def stop(self) -> None:
-        """Stop now: abort any wait and freeze every motor at its current position."""
+    def stop(self, timeout: float = STOP_TIMEOUT) -> StopReport:
+        """Stop now: abort any wait (MoveAborted) and freeze every motor where it is.
+
+        Every motor gets `C, SID, 8, position` (retried like any target) whatever the
+        others answer; then flags and positions are read back until every motor is
+        confirmed still (not moving and within STILL_TICKS between two reads); a motor
+        still moving is frozen again at its newest position. Raises StopUnconfirmed naming
+        the motors not confirmed within `timeout` s, DeviceLost when the port fails."""
+        t0 = time.monotonic()
         self._stop.set()
-        with self._command_lock:
-            enc = self.read_encoders()
-            flags = self.read_flags()
-            for sid in ALL_MOTORS:
-                if flags[sid - 1] != p.MSF_CRASHED:
-                    self._set(sid, p.MOTOR_FREEZE, enc[sid - 1], what="stop")
+        with self._stop_lock:
+            deadline = t0 + timeout
+            enc = self._attempt(self.read_encoders, rounds=1)
+            flags = self._attempt(self.read_flags, rounds=1)
+            pending = set(ALL_MOTORS)
+            unacked: set[int] = set()
+            rounds = 0
+            frozen_at = tuple(enc) if enc is not None else ()
+            while pending and (rounds == 0 or time.monotonic() < deadline):
+                rounds += 1
+                for sid in sorted(pending):
+                    if flags is not None and flags[sid - 1] == p.MSF_CRASHED:
+                        continue  # a crashed motor holds still by itself
+                    pos = enc[sid - 1] if enc is not None else self._motor_position(sid)
+                    if pos is None:
+                        unacked.add(sid)
+                        continue
+                    freeze = p.set_motor(sid, p.MOTOR_FREEZE, pos)
+                    ok = self._attempt(lambda r=freeze: self._exchange_ack(r, "stop"), rounds=1)
+                    (unacked.discard if ok is not None else unacked.add)(sid)
+                still, enc, flags = self._still_motors()
+                pending -= still
+            if enc is not None:
+                frozen_at = tuple(enc)
+        if pending:
+            detail = "freeze not acknowledged" if pending <= unacked else "not still"
+            raise StopUnconfirmed(sorted(pending), f"{detail} after {rounds} round(s)")
+        return StopReport(time.monotonic() - t0, rounds, frozen_at)
+
+    def _still_motors(
+        self,
+    ) -> tuple[set[int], tuple[int, ...] | None, tuple[int, ...] | None]:
+        """Read encoders, flags, encoders: the motors that stand still, the newest
+        encoders and the flags (None for a read that failed)."""
+        e1 = self._attempt(self.read_encoders, rounds=1)
+        f = self._attempt(self.read_flags, rounds=1)
+        e2 = self._attempt(self.read_encoders, rounds=1)
+        if e1 is None or f is None or e2 is None:
+            return set(), e2 if e2 is not None else e1, f
+        still = {
+            sid
+            for sid in ALL_MOTORS
+            if f[sid - 1] not in p.MOVING_FLAGS and abs(e2[sid - 1] - e1[sid - 1]) <= STILL_TICKS
+        }
+        return still, e2, f
+
+    def _motor_position(self, sid: int) -> int | None:
+        state = self._attempt(lambda: self.motor_state(sid), rounds=1)
+        return None if state is None else state.position
 
     def recover(self) -> tuple[int, ...]:
         """Unblock crashed motors (KNI: `D` then `C, SID, 8, position` per motor).
         Returns the motors that were crashed."""
         with self._command_lock:
-            crashed = tuple(i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED)
+            flags = self._retry(self.read_flags)
+            crashed = tuple(i + 1 for i, f in enumerate(flags) if f == p.MSF_CRASHED)
             for sid in crashed:
-                state = self.motor_state(sid)
+                state = self._retry(lambda s=sid: self.motor_state(s))
                 self._set(sid, p.MOTOR_FREEZE, state.position, what=f"unblock motor {sid}")
             return crashed
 
     # ---- helpers ---------------------------------------------------------------------
+
+    def _begin_motion(self) -> None:
+        """Clear the stop flag for a new motion (after any stop in progress)."""
+        with self._stop_lock:
+            self._stop.clear()
+
+    def _retry(self, fn: Callable[[], T], rounds: int = TARGET_ROUNDS) -> T:
+        """`fn()` again on a LinkError, up to `rounds` calls (the last error is raised)."""
+        for attempt in range(rounds):
+            try:
+                return fn()
+            except LinkError:
+                if attempt == rounds - 1:
+                    raise
+                log.debug("katana: retrying after a link error (round %d)", attempt + 1)
+        raise AssertionError("unreachable")
+
+    def _attempt(self, fn: Callable[[], T], rounds: int = TARGET_ROUNDS) -> T | None:
+        """`fn()` with `rounds` retry rounds, or None when the link or the firmware
+        refuses it (logged); DeviceLost is raised."""
+        try:
+            return self._retry(fn, rounds)
+        except (LinkError, FirmwareError, CommandRefused) as e:
+            log.warning("katana: %s", e)
+            return None
 
     def _set(
         self,
@@ -434,14 +589,15 @@ class Katana:
         what: str = "",
         motion: bool = False,
     ) -> None:
-        self._exchange_ack(p.set_motor(sid, flag, position, actual), what, motion)
+        request = p.set_motor(sid, flag, position, actual)
+        self._retry(lambda: self._exchange_ack(request, what, motion))
 
     def _exchange_ack(self, request: p.Request[p.Ack], what: str, motion: bool = False) -> None:
         try:
             ack = self.transport.exchange(request)
         except FirmwareError as e:
             if motion:
-                raise self._refusal(what, f"firmware error {e.code}: {e.text}") from e
+                raise self._refusal(what, f"firmware error {e.code}: {e.text}", e.code) from e
             raise
         if not ack.ok:
             raise (
@@ -450,10 +606,16 @@ class Katana:
                 else CommandRefused(f"the arm refused {what or 'the command'} (ok = 0)")
             )
 
-    def _refusal(self, what: str, detail: str) -> Exception:
-        """Why a motion command was refused: a crash, else (targets being range-checked
-        before sending) the arm is not calibrated."""
-        crashed = [i + 1 for i, f in enumerate(self.read_flags()) if f == p.MSF_CRASHED]
+    def _refusal(self, what: str, detail: str, code: int | None = None) -> KatanaError:
+        """Why a motion command was refused: a crash (flags, or firmware code −10), else
+        (targets being range-checked before sending) the arm is not calibrated; a firmware
+        error with another code is reported as it is."""
+        flags = self._attempt(self.read_flags)
+        crashed = [i + 1 for i, f in enumerate(flags or ()) if f == p.MSF_CRASHED]
         if crashed:
             return MotorCrashed(crashed)
-        return NotCalibrated(f"the arm refused {what} ({detail}): not calibrated, run calibrate")
+        if code in (None, 0, -1) or "calibrat" in detail.lower():
+            return NotCalibrated(
+                f"the arm refused {what} ({detail}): not calibrated, run calibrate"
+            )
+        return CommandRefused(f"the arm refused {what} ({detail})")

@@ -1,6 +1,12 @@
 """Speed targets of the Katana stack (numbers, not tests):
 
-    python -m hardware.katana.bench [--json] [--reads N] [--poses N]
+    python -m hardware.katana.bench [--json] [--only NAME ...] [--reads N] [--poses N]
+        [--seconds S] [--moves N] [--stops N] [--read-timeout S]
+
+- `safety`: on a line where the emulator corrupts 0 %, 10 % or 30 % of its replies (and
+  30 % with 5 % lost): the fraction of moves that reach their target, and the stop
+  latency (from the `stop()` call until every motor is confirmed still by reading back),
+  median / p95 / max, with KNI's 0.3 s reply timeout (a lost reply costs that much).
 
 - `encoder_read`: reading all encoders through the driver and an emulator process on a
   pty: median round trip (target ≤ 5 ms).
@@ -14,12 +20,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +40,13 @@ from .model import default_model
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def bench_encoder_read(reads: int) -> dict[str, Any]:
+@contextlib.contextmanager
+def emulator_process(*flags: str) -> Iterator[str]:
+    """`python -m sim_stubs.katana --pty --calibrated FLAGS` as its own process (its
+    command line, INTERFACES.md); yields the pty path."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", "--pty", "--calibrated"],
+        [sys.executable, "-m", "sim_stubs.katana", "--pty", "--calibrated", *flags],
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
@@ -43,17 +54,26 @@ def bench_encoder_read(reads: int) -> dict[str, Any]:
     )
     try:
         path = proc.stdout.readline().strip()  # type: ignore[union-attr]
-        with Katana.open(path) as arm:
-            for _ in range(20):
-                arm.read_encoders()
-            times = np.empty(reads)
-            for i in range(reads):
-                t0 = time.perf_counter()
-                arm.read_encoders()
-                times[i] = time.perf_counter() - t0
+        if not path:
+            raise RuntimeError(f"the emulator printed no pty path (flags {flags})")
+        yield path
     finally:
         proc.terminate()
-        proc.wait(10)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def bench_encoder_read(reads: int) -> dict[str, Any]:
+    with emulator_process() as path, Katana.open(path) as arm:
+        for _ in range(20):
+            arm.read_encoders()
+        times = np.empty(reads)
+        for i in range(reads):
+            t0 = time.perf_counter()
+            arm.read_encoders()
+            times[i] = time.perf_counter() - t0
     ms = times * 1e3
     return {
         "reads": reads,
@@ -62,6 +82,74 @@ def bench_encoder_read(reads: int) -> dict[str, Any]:
         "max_ms": float(ms.max()),
         "target_median_ms": 5.0,
         "met": bool(np.median(ms) <= 5.0),
+    }
+
+
+SAFETY_LINES = ((0.0, 0.0), (0.1, 0.0), (0.3, 0.0), (0.3, 0.05))  # (corrupt, lost) rates
+SAFETY_POSES = ([0.5, 1.0, 0.3, -0.2, 0.4], [0.0, 0.5, 0.0, 0.0, 0.0])
+STOP_FROM = [2.5, 1.0, 0.0, 0.0, 0.0]
+
+
+def _safety_line(
+    corrupt: float, lost: float, moves: int, stops: int, read_timeout: float, seed: int
+) -> dict[str, Any]:
+    from .errors import KatanaError
+
+    flags = ["--corrupt-rate", str(corrupt), "--drop-rate", str(lost), "--seed", str(seed)]
+    ok_moves, latencies, stop_failures = 0, [], 0
+    with emulator_process(*flags, "--time-scale", "10") as path:
+        with Katana.open(path, timeout=read_timeout) as arm:
+            for i in range(moves):
+                try:
+                    arm.move_joints(SAFETY_POSES[i % 2])
+                    ok_moves += 1
+                except KatanaError as e:
+                    print(f"bench: move failed: {e}", file=sys.stderr)
+            for i in range(stops):
+                try:
+                    arm.move_joints(SAFETY_POSES[0])
+                    arm.move_joints(STOP_FROM, wait=False)
+                    time.sleep(0.05)  # underway (10× clock: 0.5 s of motion)
+                    latencies.append(arm.stop().latency)
+                except KatanaError as e:
+                    stop_failures += 1
+                    print(f"bench: stop {i} failed: {e}", file=sys.stderr)
+            stats = arm.transport.stats
+    lat = np.array(latencies) * 1e3 if latencies else np.array([np.nan])
+    return {
+        "corrupt_rate": corrupt,
+        "lost_rate": lost,
+        "moves": moves,
+        "move_success_rate": ok_moves / max(moves, 1),
+        "stops": stops,
+        "stops_confirmed": len(latencies),
+        "stop_failures": stop_failures,
+        "stop_latency_median_ms": float(np.median(lat)),
+        "stop_latency_p95_ms": float(np.percentile(lat, 95)),
+        "stop_latency_max_ms": float(np.max(lat)),
+        "link_retries": stats.retries,
+        "link_failures": stats.failures,
+    }
+
+
+def bench_safety(moves: int, stops: int, read_timeout: float) -> dict[str, Any]:
+    """Move success rate and stop latency on lines with corrupted and lost replies."""
+    lines = {}
+    for corrupt, lost in SAFETY_LINES:
+        name = f"corrupt_{round(corrupt * 100)}pct" + (
+            f"_lost_{round(lost * 100)}pct" if lost else ""
+        )
+        print(f"bench: safety {name} …", file=sys.stderr, flush=True)
+        lines[name] = _safety_line(corrupt, lost, moves, stops, read_timeout, seed=7)
+    worst = lines[list(lines)[-1]]
+    return {
+        "read_timeout_s": read_timeout,
+        "lines": lines,
+        "target_move_success_rate": 1.0,
+        "met": bool(
+            all(r["move_success_rate"] == 1.0 and r["stop_failures"] == 0 for r in lines.values())
+        ),
+        "worst_stop_latency_p95_ms": worst["stop_latency_p95_ms"],
     }
 
 

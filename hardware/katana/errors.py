@@ -30,10 +30,19 @@ class BadEcho(LinkError):
     """The reply does not echo the command letter: a stale or foreign frame."""
 
 
+class DeviceLost(KatanaError):
+    """The port itself failed (unplugged adapter, closed pty, dropped TCP connection):
+    not retried; the port must be reopened (`Katana.reopen`)."""
+
+
+class BadPortUrl(KatanaError, ValueError):
+    """The serial URL cannot be opened by any pyserial handler (e.g. ``foo://x``)."""
+
+
 class FirmwareError(KatanaError):
-    """The firmware answered with its error frame (byte 192) and, on request, its error
-    text: `code` (−1 … −13), `axis` (motor, 0 if none), `command` (the refused command
-    byte), `text` (ASCII)."""
+    """The firmware answered with its error frame (byte 192, 3 bytes) and, on request,
+    its error text: `code` (−1 … −13, 0 when the text was unavailable), `axis` (motor, 0
+    if none), `command` (the refused command byte), `text` (ASCII)."""
 
     def __init__(self, code: int, text: str, axis: int = 0, command: int = 0) -> None:
         self.code, self.text, self.axis, self.command = code, text, axis, command
@@ -56,6 +65,18 @@ class MotorCrashed(KatanaError):
         super().__init__(
             f"motor crash (collision) on motor(s) {', '.join(map(str, self.motors))}; "
             "recover() unblocks them"
+        )
+
+
+class StopUnconfirmed(KatanaError):
+    """`stop()` tried every motor but could not confirm that `motors` (1-based) stand
+    still (their freeze was not acknowledged or their read-back kept failing/moving)."""
+
+    def __init__(self, motors: Sequence[int], detail: str = "") -> None:
+        self.motors = tuple(motors)
+        super().__init__(
+            f"stop not confirmed for motor(s) {', '.join(map(str, self.motors))}"
+            + (f": {detail}" if detail else "")
         )
 
 

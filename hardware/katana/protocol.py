@@ -1,9 +1,10 @@
-"""The Katana Native Interface serial protocol, byte for byte (KATANA.md).
+"""The Katana Native Interface serial protocol, byte for byte (docs/katana.md).
 
 Request frame: ``0x01, 0x18, N, payload[N], CRC_hi, CRC_lo``; reply frame: ``payload[M],
 CRC_hi, CRC_lo`` with M fixed per command and byte 0 echoing the command (``cmd | 0x20``,
 the letter in lower case). CRC-16/ARC over the payload only; integers are signed 16-bit
-big-endian. A firmware error reply starts with byte 192 instead of the echo; the error
+big-endian. A firmware error reply is a 3-byte frame starting with byte 192 instead of
+the echo (`ERROR_FRAME_LEN`; what its two other bytes hold is not relied upon); the error
 text is then requested with the payload ``00 00 00 C1`` (answer: 193, command, code, axis,
 51 bytes of ASCII text, CRC; 57 bytes in all; framing it like any request is an inference).
 
@@ -25,6 +26,7 @@ from .errors import BadCrc, BadEcho, ShortReply
 START = 0x01
 ADDRESS = 0x18  # 24: the master board
 ERROR_FLAG = 192
+ERROR_FRAME_LEN = 3  # 192 and two more bytes, as the real firmware (KNI asserts it)
 ERROR_TEXT_FLAG = 193
 ERROR_TEXT_LEN = 55  # reply payload: 193, command, code, axis, 51 bytes of text
 ERROR_TEXT_CHARS = 51
@@ -64,8 +66,9 @@ R = TypeVar("R")
 @dataclass(frozen=True)
 class Request(Generic[R]):
     """One command: the request payload, its reply payload length and reply decoder.
-    `idempotent`: sending it twice does no harm (a lost reply may be retried); segment
-    uploads and starts are not (a repeated `H` would replay a segment)."""
+    `idempotent`: sending it twice does no harm (a lost or corrupted reply is retried):
+    reads, and `C` (it sets a state and an absolute target, so a repeat sets the same
+    ones); segment uploads and starts are not (a repeated `H` would replay a segment)."""
 
     payload: bytes
     reply_len: int
@@ -233,10 +236,11 @@ def identify() -> Request[Identification]:
 
 def set_motor(sid: int, flag: int, position: int, actual: bool = False) -> Request[Ack]:
     """`C`: set motor `sid` (0 = all) to `flag` (OFF/CALIBRATE/FREEZE/ON/CLEAR_MOVEBUFFER)
-    with target `position` (ticks); `actual` sets the actual position instead (SID+128)."""
+    with target `position` (ticks); `actual` sets the actual position instead (SID+128).
+    Safe to repeat: the same flag and absolute target again change nothing."""
     b1 = _sid(sid, allow_all=True) + (SET_ACTUAL_POSITION if actual else 0)
     payload = bytes((ord("C"), b1, _u8(flag, "flag"))) + i16(position)
-    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]), False)
+    return Request(payload, 3, lambda p: Ack(p[1] != 0, p[2:]))
 
 
 def _decode_motor_state(sid: int) -> Callable[[bytes], MotorState]:
@@ -353,6 +357,7 @@ def error_text() -> Request[ErrorText]:
 
 
 def encode_error_text(command: int, code: int, axis: int, text: str) -> bytes:
-    """The reply payload of the error-text request (for the emulator and tests)."""
+    """The reply payload of the error-text request. Kept only until the emulator has its
+    own codec (sim_stubs must not share code with the driver); tests build it by hand."""
     raw = text.encode("ascii", "replace")[:ERROR_TEXT_CHARS].ljust(ERROR_TEXT_CHARS, b"\0")
     return bytes((ERROR_TEXT_FLAG, command & 0xFF)) + struct.pack(">b", code) + bytes((axis,)) + raw

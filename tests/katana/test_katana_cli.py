@@ -1,6 +1,7 @@
-"""The command lines of INTERFACES.md: `python -m hardware.katana` (exit codes 0 / 1 / 2,
-an out-of-range target refused with nothing sent) and `python -m sim_stubs.katana`
-(--pty path on the first line, --tcp, fault flags)."""
+"""The command line of INTERFACES.md, `python -m hardware.katana`, against the emulator
+run through its own command line: exit 0 / 1 / 2, one line on stderr for every error
+(bad URL, bad timeouts, out-of-range target with nothing sent, a refusal in the firmware
+error frame, a device lost mid-move), --json output."""
 
 from __future__ import annotations
 
@@ -9,130 +10,146 @@ import os
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+import time
 from pathlib import Path
 
 import pytest
 
 from hardware.katana.arm import Katana
-from hardware.katana.errors import DeviceTimeout
-from sim_stubs.katana import KatanaEmulator, PtyServer
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(90)
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+DEADLINE = 30.0  # s for one CLI run
 
 
-def cli(*args: str, module: str = "hardware.katana") -> subprocess.CompletedProcess[str]:
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", module, *args],
+        [sys.executable, "-m", "hardware.katana", *args],
         cwd=ROOT,
         env=ENV,
         capture_output=True,
         text=True,
-        timeout=30,
+        timeout=DEADLINE,
     )
 
 
-@pytest.fixture
-def served() -> Iterator[tuple[str, KatanaEmulator]]:
-    emu = KatanaEmulator(time_scale=25.0, calibrated=True)
-    with PtyServer(emu) as server:
-        yield server.path, emu
+def one_line(text: str) -> str:
+    lines = text.strip().splitlines()
+    assert len(lines) == 1, text
+    assert "Traceback" not in text
+    return lines[0]
 
 
-def test_read_move_gripper_json(served) -> None:
-    path, emu = served
-    out = cli("--port", path, "--json", "read")
+def test_read_move_gripper_json(emulator) -> None:
+    url = emulator().url
+    out = cli("--port", url, "--json", "read")
     assert out.returncode == 0, out.stderr
     state = json.loads(out.stdout)
-    assert len(state["joints"]) == 5 and len(state["encoders"]) == 6
-    out = cli("--port", path, "move", "-0.5", "1.0", "0.2", "0", "0", "--json")
+    assert len(state["joints"]) == 5 and len(state["encoders"]) == 6 and len(state["flags"]) == 6
+    out = cli("--port", url, "move", "0.5", "1.0", "0.3", "-0.2", "0.4", "--json")
     assert out.returncode == 0, out.stderr
     moved = json.loads(out.stdout)
-    assert moved["joints"][0] == pytest.approx(-0.5, abs=0.01)
-    assert emu.snapshot().joints[0] == pytest.approx(-0.5, abs=0.01)
-    assert cli("--port", path, "gripper", "close").returncode == 0
-    assert emu.snapshot().encoders[5] == pytest.approx(-16768, abs=100)
-    info = cli("--port", path, "info")
-    assert info.returncode == 0 and "firmware: 3.8" in info.stdout
+    assert moved["targets"] == [2271, -13336, 1674, 16061, 3349]  # by hand, docs/katana.md
+    assert abs(moved["encoders"][1] - -13336) <= 100
+    assert moved["joints"][0] == pytest.approx(0.5, abs=0.0125)
+    assert cli("--port", url, "gripper", "close").returncode == 0
+    out = cli("--port", url, "--json", "read")
+    assert abs(json.loads(out.stdout)["encoders"][5] - -16768) <= 100  # closed: −16768
+    info = cli("--port", url, "info")
+    assert info.returncode == 0 and info.stdout.startswith("firmware: ")
 
 
-def test_out_of_range_target_exits_2_with_nothing_sent(served) -> None:
-    path, emu = served
-    before = emu.requests
-    out = cli("--port", path, "move", "0", "2.5", "0", "0", "0")
-    assert out.returncode == 2
-    assert "joint 2" in out.stderr and len(out.stderr.strip().splitlines()) == 1
-    assert cli("--port", path, "move", "0", "1").returncode == 2  # too few joints
-    assert cli("--port", path, "gripper", "half").returncode == 2
-    assert emu.requests == before
+def test_out_of_range_target_exits_2_with_nothing_sent(emulator, katana) -> None:
+    url = emulator().url
+    out = cli("--port", url, "move", "0", "2.5", "0", "0", "0")
+    assert out.returncode == 2 and "joint 2" in one_line(out.stderr)
+    assert cli("--port", url, "move", "0", "1").returncode == 2  # too few joints
+    assert cli("--port", url, "gripper", "half").returncode == 2
+    arm = katana(url)
+    assert (
+        max(abs(a - b) for a, b in zip(arm.read_encoders(), arm.read_encoders(), strict=True)) == 0
+    )
 
 
-def test_device_errors_exit_1() -> None:
-    emu = KatanaEmulator(time_scale=25.0, calibrated=False)
-    with PtyServer(emu) as server:
-        out = cli("--port", server.path, "move", "0", "1", "0", "0", "0")
-        assert out.returncode == 1 and "NotCalibrated" in out.stderr
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (["--port", "foo://x", "read"], "protocol 'foo' not known"),
+        (["--port", "/dev/null", "--read-timeout", "-1", "read"], "--read-timeout: -1 is outside"),
+        (["--port", "/dev/null", "--read-timeout", "inf", "read"], "not a finite number"),
+        (["--port", "/dev/null", "--timeout", "nan", "move", "0", "1", "0", "0", "0"], "'nan'"),
+        (["--port", "/dev/null", "--timeout", "0", "read"], "--timeout: 0 is outside"),
+        (["--port", "/dev/null", "move", "0", "1", "0", "0", "x"], "invalid"),
+        (["--port", "/dev/null", "fly"], "invalid choice: 'fly'"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(args: list[str], names: str) -> None:
+    out = cli(*args)
+    assert out.returncode == 2, out
+    assert names in one_line(out.stderr)
+
+
+def test_missing_port_exits_1_with_one_line() -> None:
     out = cli("--port", "/dev/does-not-exist", "read")
-    assert out.returncode == 1 and "cannot use port" in out.stderr
+    assert out.returncode == 1 and "cannot use port /dev/does-not-exist" in one_line(out.stderr)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+@pytest.mark.parametrize("style", ["ok0", "error"])
+def test_refusal_exits_1_with_one_line_and_nothing_moved(emulator, katana, style) -> None:
+    url = emulator("--refuse-style", style, calibrated=False).url
+    before = katana(url).read_encoders()
+    t0 = time.monotonic()
+    out = cli("--port", url, "--json", "move", "0", "1", "0", "0", "0")
+    took = time.monotonic() - t0
+    assert out.returncode == 1, out
+    line = one_line(out.stderr)
+    assert "NotCalibrated" in line and "the arm refused move" in line
+    assert json.loads(out.stdout)["error"] == "NotCalibrated"
+    assert katana(url).read_encoders() == before
+    print(f"refusal ({style}) answered in {took:.2f} s")  # the target (≤ 1 s) is in the bench
 
 
-def _emulator(*flags: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", *flags],
+def test_device_lost_mid_move_exits_1_with_one_line(emulator) -> None:
+    emu = emulator(time_scale=1.0)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hardware.katana",
+            "--port",
+            emu.url,
+            "move",
+            "2.5",
+            "1",
+            "0",
+            "0",
+            "0",
+        ],
         cwd=ROOT,
         env=ENV,
         stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
     )
-
-
-def test_emulator_pty_and_silence_flag() -> None:
-    proc = _emulator("--pty", "--calibrated", "--time-scale", "25", "--silence-after", "1")
+    time.sleep(1.5)  # the CLI has started and the move (≈ 4 s) is under way
+    emu.kill()
     try:
-        path = proc.stdout.readline().strip()  # type: ignore[union-attr]
-        assert path.startswith("/dev/")
-        out = cli("--port", path, "--read-timeout", "0.05", "info")  # B answered, Y not
-        assert out.returncode == 1 and "DeviceTimeout" in out.stderr
+        _, err = proc.communicate(timeout=DEADLINE)
     finally:
-        proc.terminate()
-        assert proc.wait(10) == 0
+        proc.kill()
+    assert proc.returncode == 1, err
+    line = one_line(err)
+    assert "DeviceLost" in line or "DeviceTimeout" in line, line
 
 
-def test_emulator_tcp_and_socket_url() -> None:
-    port = _free_port()
-    proc = _emulator("--tcp", str(port), "--calibrated", "--time-scale", "25")
-    try:
-        url = proc.stdout.readline().strip()  # type: ignore[union-attr]
-        assert url == f"socket://127.0.0.1:{port}"
-        with Katana.open(url, poll_interval=0.01) as arm:
-            assert arm.info().firmware == "3.8"
-            arm.move_joints([0.1, 1.0, 0.1, 0.0, 0.0])
-            assert arm.read_joints()[0] == pytest.approx(0.1, abs=0.01)
-    finally:
-        proc.terminate()
-        proc.wait(10)
-
-
-def test_emulator_rejects_bad_flags() -> None:
-    for flags in (
-        ["--pty", "--corrupt-rate", "1.5"],
-        ["--pty", "--refuse-style", "maybe"],
-        ["--pty", "--tcp", "1"],
-        ["--pty", "--crash-motor", "7"],
-    ):
-        assert cli(*flags, module="sim_stubs.katana").returncode == 2, flags
-
-
-def test_driver_timeout_is_named(served) -> None:
-    path, emu = served
-    emu.faults = type(emu.faults)(silence_after=emu.replies)
-    with Katana.open(path, timeout=0.05) as arm, pytest.raises(DeviceTimeout):
-        arm.read_encoders()
+def test_tcp_emulator_and_socket_url(emulator) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    url = emulator(tcp=port).url
+    assert url == f"socket://127.0.0.1:{port}"
+    with Katana.open(url, poll_interval=0.01) as arm:
+        assert arm.move_joints([0.5, 1.0, 0.3, -0.2, 0.4])[2] == -13336
+    out = cli("--port", url, "--json", "read")
+    assert out.returncode == 0 and abs(json.loads(out.stdout)["encoders"][1] - -13336) <= 100

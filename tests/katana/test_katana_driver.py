@@ -1,20 +1,31 @@
-"""The real driver against the emulator over a real pty: calibration (both styles),
-reading, moves, trajectories (H and G), gripper, crash and recovery, stop, and the named
-errors for silence, corrupted replies, refusals and out-of-range targets."""
+"""The real driver against the emulator running as its own process (its command line,
+INTERFACES.md) over a real pty: joint ↔ encoder numbers computed by hand from the 6M180
+table (docs/katana.md), calibration, moves, trajectories, gripper, crash and recovery,
+stop, and the named errors for silence, corrupted replies, refusals (both error-frame
+lengths, never a recursion), a lost device and out-of-range targets."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import pty
 import threading
+import time
+import tty
 
 import numpy as np
 import pytest
 
 from hardware.katana import protocol as p
+from hardware.katana.arm import Katana
 from hardware.katana.errors import (
     BadCrc,
+    DeviceLost,
     DeviceTimeout,
     FirmwareError,
+    KatanaError,
+    LinkError,
     MotorCrashed,
     MoveAborted,
     MoveTimeout,
@@ -22,116 +33,154 @@ from hardware.katana.errors import (
     TargetOutOfRange,
 )
 from hardware.katana.model import default_model
-from sim_stubs.katana import Faults
 
-pytestmark = pytest.mark.timeout(30)
+pytestmark = pytest.mark.timeout(60)
 MODEL = default_model()
-Q = np.array([0.5, 1.0, 0.3, -0.2, 0.4])
+Q = [0.5, 1.0, 0.3, -0.2, 0.4]
+# By hand from the 6M180 table: enc = encOffset − (KNI angle − angleOffset)·ticks/rev·dir/360°,
+# KNI angle = ROS angle + 180° for motors 1, 3, 4, 5. E.g. motor 2: q = 1 rad = 57.2958°,
+# −31000 − (57.2958 − 124.25)/360 · 94976 = −13336.0.
+Q_ENCODERS = {1: 2271, 2: -13336, 3: 1674, 4: 16061, 5: 3349}
+# And back: these encoders give these ROS angles (rad), e.g. motor 1: 6.65° − (0 − 31000)
+# · 360°/51200 = 224.61° = 3.9202 rad, − π = 0.778744.
+ENC = {1: 0, 2: -10000, 3: 10000, 4: 20000, 5: 5000}
+ENC_JOINTS = [0.778744, 0.779306, 0.942634, -0.683405, 0.197440]
+TABLE = [  # ticks/rev, encoder offset, angle offset (deg), direction, ROS shift by π
+    (51200, 31000, 6.65, 1, True),
+    (94976, -31000, 124.25, 1, False),
+    (81408, -31000, 52.7, -1, True),
+    (51200, 31000, 63.5, 1, True),
+    (51200, 31000, 8.5, 1, True),
+]
+FAR = [2.5, 1.0, 0.0, 0.0, 0.0]  # far from the start: a long move for motor 1
 
 
-def assert_reached(joints: np.ndarray, target) -> None:
-    """Within the model's move tolerance, counted in encoder ticks per joint."""
-    ticks = np.abs(np.asarray(joints) - np.asarray(target)) * MODEL.ticks_per_rad
-    assert ticks.max() <= MODEL.move_tolerance, ticks
+def ros_by_hand(encoders) -> list[float]:
+    """The ROS joint angles of five encoder values, straight from the table."""
+    out = []
+    for (ticks, enc0, ang0, sign, shift), e in zip(TABLE, encoders, strict=False):
+        kni = math.radians(ang0) - (e - enc0) * 2 * math.pi / (ticks * sign)
+        r = kni - (math.pi if shift else 0.0)
+        out.append((r + math.pi) % (2 * math.pi) - math.pi)
+    return out
 
 
-def settle(arm):
-    """The state once no motor moves (a freeze at the position read a moment earlier
-    makes the arm go back those few ticks)."""
-    while arm.read_state().moving:
-        pass
-    return arm.read_state()  # the encoders read before the flags in that last state
+def read_retrying(arm: Katana, deadline: float = 10.0) -> tuple[int, ...]:
+    """The encoders, trying again on link errors (noisy-line tests) until `deadline` s."""
+    end = time.monotonic() + deadline
+    while True:
+        try:
+            return arm.read_encoders()
+        except LinkError:
+            if time.monotonic() > end:
+                raise
 
 
-def test_info_and_read_match_the_emulator(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    info = arm.info()
-    assert info.firmware == "3.8" and "6M180" in info.identification
+def assert_still(arm: Katana, away_from: int | None = None) -> tuple[int, ...]:
+    """Two reads 0.1 s apart agree (nothing moves); motor 1 stays away from `away_from`."""
+    a = read_retrying(arm)
+    time.sleep(0.1)
+    b = read_retrying(arm)
+    assert max(abs(x - y) for x, y in zip(a, b, strict=True)) <= 3, (a, b)
+    if away_from is not None:
+        assert abs(b[0] - away_from) > 1000, (b[0], away_from)
+    return b
+
+
+def test_joint_targets_are_the_hand_computed_encoders(emulator, katana) -> None:
+    arm = katana(emulator().url)
+    assert arm.move_joints(Q) == Q_ENCODERS
+    enc = arm.read_encoders()
+    for sid, want in Q_ENCODERS.items():
+        assert abs(enc[sid - 1] - want) <= MODEL.move_tolerance, (sid, enc)
+
+
+def test_joints_read_back_are_the_hand_computed_angles(emulator, katana) -> None:
+    arm = katana(emulator().url)
+    arm.move_encoders(ENC)
     state = arm.read_state()
-    snap = emu.snapshot()
-    assert state.encoders == tuple(round(e) for e in snap.encoders)
-    np.testing.assert_allclose(state.joints, snap.joints, atol=1e-9)
-    assert state.flags == (8,) * 6 and not state.moving
+    np.testing.assert_allclose(state.joints, ros_by_hand(state.encoders), atol=1e-9)
+    # within the move tolerance of the targets: at most 100 ticks = 0.0124 rad (51200/rev)
+    np.testing.assert_allclose(state.joints, ENC_JOINTS, atol=100 * 2 * math.pi / 51200)
+    assert state.flags is not None and not state.moving
 
 
-def test_motion_before_calibration_is_refused_then_calibrate_400(emulated_arm) -> None:
-    arm, emu = emulated_arm(calibrated=False)
-    before = emu.snapshot().encoders
-    with pytest.raises(NotCalibrated):
+def test_info(emulator, katana) -> None:
+    info = katana(emulator().url).info()
+    assert info.firmware.count(".") == 1 and all(v.isdigit() for v in info.firmware.split("."))
+    assert info.identification.strip()
+
+
+@pytest.mark.parametrize("style", ["ok0", "error"])
+def test_motion_before_calibration_is_refused_and_nothing_moves(emulator, katana, style) -> None:
+    arm = katana(emulator("--refuse-style", style, calibrated=False).url)
+    before = arm.read_encoders()
+    with pytest.raises(NotCalibrated, match="the arm refused move") as info:
         arm.move_joints(Q)
-    assert emu.snapshot().encoders == before
-    arm.calibrate()
-    snap = emu.snapshot()
-    assert all(snap.calibrated) and snap.flags == (8,) * 6
-    arm.move_joints(Q)
-    assert_reached(arm.read_joints(), Q)
+    if style == "error":
+        assert "firmware error" in str(info.value)
+    assert_still(arm)
+    assert arm.read_encoders() == before
 
 
-def test_refusal_with_the_firmware_error_frame(emulated_arm) -> None:
-    arm, _ = emulated_arm(calibrated=False, faults=Faults(refuse_style="error"))
-    with pytest.raises(NotCalibrated, match="firmware error -1: motor 1 not calibrated"):
-        arm.move_joints(Q)
-    with pytest.raises(FirmwareError) as info:
-        arm.transport.exchange(p.Request(b"Q", 2, lambda b: b))
-    assert info.value.code == -13 and "unknown command" in info.value.text
+def test_calibrate_400_then_move(emulator, katana) -> None:
+    arm = katana(emulator(calibrated=False).url)
+    arm.calibrate(timeout=60)
+    flags = arm.read_flags()
+    assert all(f in p.IDLE_FLAGS for f in flags), flags
+    assert arm.move_joints(Q) == Q_ENCODERS
 
 
-def test_calibrate_300_style_motor_by_motor(emulated_arm) -> None:
-    model = dataclasses.replace(MODEL, calibration="300")
-    arm, emu = emulated_arm(calibrated=False, model=model)
-    arm.calibrate()
-    snap = emu.snapshot()
-    assert all(snap.calibrated)
+def test_calibrate_300_style_motor_by_motor(emulator, katana) -> None:
+    arm = katana(
+        emulator(calibrated=False).url, model=dataclasses.replace(MODEL, calibration="300")
+    )
+    arm.calibrate(timeout=60)
     park = [m.calibration_park for m in MODEL.motors]
-    assert np.abs(np.array(snap.encoders) - park).max() <= MODEL.move_tolerance
-    arm.move_joints(Q)
-
-
-def test_move_and_read(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    targets = arm.move_joints(Q)
-    assert targets == dict(zip(range(1, 6), MODEL.encoders_from_joints(Q), strict=True))
-    enc = np.array(emu.snapshot().encoders[:5])
-    assert np.abs(enc - list(targets.values())).max() <= MODEL.move_tolerance
-    assert_reached(arm.read_joints(), Q)
+    enc = arm.read_encoders()
+    assert max(abs(e - k) for e, k in zip(enc, park, strict=True)) <= MODEL.move_tolerance
+    assert arm.move_joints(Q) == Q_ENCODERS
 
 
 @pytest.mark.parametrize("style", ["H", "G"])
-def test_trajectory(emulated_arm, style: str) -> None:
-    arm, emu = emulated_arm(model=dataclasses.replace(MODEL, trajectory=style))
+def test_trajectory(emulator, katana, style: str) -> None:
+    arm = katana(emulator().url, model=dataclasses.replace(MODEL, trajectory=style))
     arm.move_joints([0.0, 1.0, 0.0, 0.0, 0.0])
     points = np.array(
         [[0.2, 1.1, 0.2, -0.1, 0.1], [0.4, 1.2, 0.3, -0.2, 0.2], [0.3, 0.9, 0.1, 0.1, -0.1]]
     )
     plan = arm.follow_trajectory([0.8, 1.6, 2.6], points)
     assert len(plan.segments) == 3 and plan.total_time == pytest.approx(2.6)
-    assert_reached(arm.read_joints(), points[-1])
+    np.testing.assert_allclose(
+        ros_by_hand(arm.read_encoders()), points[-1], atol=100 * 2 * math.pi / 51200
+    )
     if style == "H":
-        assert emu.snapshot().flags[:5] == (p.MSF_POLY_DONE,) * 5
+        assert arm.read_flags()[:5] == (p.MSF_POLY_DONE,) * 5
 
 
-def test_trajectory_checks_speed_before_sending(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    sent = emu.requests
+def test_trajectory_checks_speed_before_sending(emulator, katana) -> None:
+    arm = katana(emulator().url)
+    sent = arm.transport.stats.exchanges
     with pytest.raises(TargetOutOfRange, match="speed limit|16-bit"):
-        arm.follow_trajectory([0.05], [[2.5, 1.0, 0.0, 0.0, 0.0]])
-    assert emu.requests == sent + 1  # only the encoder read that gives the start
+        arm.follow_trajectory([0.05], [FAR])
+    assert arm.transport.stats.exchanges == sent + 1  # only the read that gives the start
 
 
-def test_gripper(emulated_arm) -> None:
-    arm, emu = emulated_arm()
+def test_gripper(emulator, katana) -> None:
+    arm = katana(emulator().url)
     arm.gripper(close=True)
+    assert abs(arm.read_encoders()[5] - MODEL.gripper.closed_encoder) <= MODEL.move_tolerance
     assert arm.read_state().gripper == pytest.approx(0.0, abs=0.01)
     arm.gripper(close=False)
-    assert emu.snapshot().encoders[5] == pytest.approx(MODEL.gripper.open_encoder, abs=100)
+    assert abs(arm.read_encoders()[5] - 31000) <= MODEL.move_tolerance  # open: 31000
 
 
-def test_crash_and_recovery(emulated_arm) -> None:
-    arm, emu = emulated_arm(faults=Faults(crash_motor=2, crash_after_move=0.3))
+def test_crash_and_recovery(emulator, katana) -> None:
+    arm = katana(emulator("--crash-motor", "2", "--crash-after-move", "0.3").url)
     with pytest.raises(MotorCrashed) as info:
         arm.move_joints([0.0, 0.5, 0.0, 0.0, 0.0])
     assert info.value.motors == (2,)
-    assert emu.snapshot().flags[1] == p.MSF_CRASHED
+    assert arm.read_flags()[1] == p.MSF_CRASHED
     with pytest.raises(MotorCrashed):  # a crashed arm refuses motion
         arm.move_joints(Q)
     assert arm.recover() == (2,)
@@ -139,72 +188,64 @@ def test_crash_and_recovery(emulated_arm) -> None:
     arm.move_joints([0.0, 0.5, 0.0, 0.0, 0.0])
 
 
-def test_silent_arm_gives_a_timeout(emulated_arm) -> None:
-    arm, emu = emulated_arm(faults=Faults(silence_after=2), timeout=0.1)
+def test_silent_arm_gives_a_timeout(emulator, katana) -> None:
+    arm = katana(emulator("--silence-after", "2").url, timeout=0.1)
     arm.ping()
     arm.read_encoders()
-    with pytest.raises(DeviceTimeout, match="no reply.*after 3 tries"):
+    with pytest.raises(DeviceTimeout, match="no reply to 'N' within 0.1 s.*after 3 tries"):
         arm.read_encoders()
-    assert emu.requests == 5 and arm.transport.stats.retries == 2
+    assert arm.transport.stats.retries == 2 and arm.transport.stats.failures == 1
 
 
-def test_corrupt_crc_is_retried_then_named(emulated_arm) -> None:
-    arm, emu = emulated_arm(faults=Faults(corrupt_rate=1.0))
-    with pytest.raises(BadCrc, match="after 3 tries"):
+def test_always_corrupt_crc_is_retried_then_named(emulator, katana) -> None:
+    arm = katana(emulator("--corrupt-rate", "1.0").url)
+    with pytest.raises(BadCrc, match="reply CRC .* does not match .*after 3 tries"):
         arm.read_encoders()
-    assert emu.requests == 3 and arm.transport.stats.retries == 2
+    assert arm.transport.stats.retries == 2
 
 
-def test_dropped_and_corrupted_replies_are_survived_by_retries(emulated_arm) -> None:
-    arm, emu = emulated_arm(faults=Faults(corrupt_rate=0.2, drop_rate=0.1, seed=3), timeout=0.05)
-    for _ in range(30):
-        assert len(arm.read_encoders()) == 6
-    assert arm.transport.stats.retries > 0 and arm.transport.stats.failures == 0
-
-
-def test_out_of_range_target_is_refused_before_sending(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    sent = emu.requests
+def test_out_of_range_target_is_refused_before_sending(emulator, katana) -> None:
+    arm = katana(emulator().url)
+    sent = arm.transport.stats.exchanges
     for bad in ([3.2, 1.0, 0, 0, 0], [0, -0.2, 0, 0, 0], [0, 1, 0, 0, np.nan], [0, 1, 0, 0]):
         with pytest.raises(TargetOutOfRange):
             arm.move_joints(bad)
     with pytest.raises(TargetOutOfRange, match="motor 6 encoder target 31001"):
         arm.move_encoders({6: 31001})
-    assert emu.requests == sent
+    assert arm.transport.stats.exchanges == sent
 
 
-def test_stop_from_another_thread_aborts_the_move(emulated_arm) -> None:
-    arm, emu = emulated_arm(time_scale=2.0)
+def test_stop_from_another_thread_aborts_the_move(emulator, katana, until) -> None:
+    arm = katana(emulator(time_scale=2.0).url)
+    target = arm.model.encoders_from_joints(FAR)[0]
     errors: list[BaseException] = []
 
     def move() -> None:
         try:
-            arm.move_joints([2.5, 1.0, 0.0, 0.0, 0.0])
+            arm.move_joints(FAR)
         except BaseException as e:  # noqa: BLE001 - collected for the assertion
             errors.append(e)
 
     th = threading.Thread(target=move)
     th.start()
-    while not arm.read_state().moving:
-        pass
-    arm.stop()
-    th.join(5)
-    assert len(errors) == 1 and isinstance(errors[0], MoveAborted)
-    settled = settle(arm)
-    assert abs(settled.encoders[0] - MODEL.encoders_from_joints([2.5, 1.0, 0, 0, 0])[0]) > 1000
-    assert tuple(map(round, emu.snapshot().encoders)) == settled.encoders  # it stays put
+    until(lambda: arm.read_state().moving, 10, "the move starts")
+    report = arm.stop()
+    th.join(10)
+    assert not th.is_alive() and len(errors) == 1 and isinstance(errors[0], MoveAborted)
+    assert report.rounds >= 1 and report.latency > 0
+    assert_still(arm, away_from=target)
 
 
-def test_move_timeout_stops_the_arm(emulated_arm) -> None:
-    arm, emu = emulated_arm(time_scale=1.0)
-    with pytest.raises(MoveTimeout):
-        arm.move_joints([2.5, 1.0, 0.0, 0.0, 0.0], timeout=0.1)
-    settled = settle(arm)
-    assert abs(settled.encoders[0] - MODEL.encoders_from_joints([2.5, 1.0, 0, 0, 0])[0]) > 1000
+def test_move_timeout_stops_the_arm(emulator, katana) -> None:
+    arm = katana(emulator(time_scale=1.0).url)
+    target = arm.model.encoders_from_joints(FAR)[0]
+    with pytest.raises(MoveTimeout, match="the arm was stopped"):
+        arm.move_joints(FAR, timeout=0.1)
+    assert_still(arm, away_from=target)
 
 
-def test_concurrent_callers_never_interleave_frames(emulated_arm) -> None:
-    arm, emu = emulated_arm()
+def test_concurrent_callers_never_interleave_frames(emulator, katana) -> None:
+    arm = katana(emulator().url)
     failures: list[BaseException] = []
 
     def reader() -> None:
@@ -219,43 +260,101 @@ def test_concurrent_callers_never_interleave_frames(emulated_arm) -> None:
         th.start()
     arm.move_joints(Q)
     for th in threads:
-        th.join(10)
+        th.join(20)
     assert not failures and arm.transport.stats.retries == 0
 
 
-def test_garbage_and_bad_frames_do_not_break_the_emulator(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    port = arm.transport._port
-    port.write(b"\x00\xff\x01\x18\x02\x44\x01\x00\x00garbage\x01\x18")
-    port.write(p.frame(b"Z")[:-1] + b"\x00")  # bad CRC
-    arm.ping()
-    assert emu.bad_frames >= 1
-    arm.read_encoders()
+def test_a_lost_device_mid_move_is_named(emulator, katana, until) -> None:
+    emu = emulator(time_scale=1.0)
+    arm = katana(emu.url)
+    errors: list[BaseException] = []
+
+    def move() -> None:
+        try:
+            arm.move_joints(FAR)
+        except BaseException as e:  # noqa: BLE001
+            errors.append(e)
+
+    th = threading.Thread(target=move)
+    th.start()
+    until(lambda: arm.read_state().moving, 10, "the move starts")
+    emu.kill()
+    th.join(20)
+    assert not th.is_alive() and len(errors) == 1
+    assert isinstance(errors[0], DeviceLost | DeviceTimeout), repr(errors[0])
+    with pytest.raises(KatanaError):
+        arm.read_encoders()
 
 
-def test_failed_segment_upload_is_not_retried_and_clears_the_buffers(emulated_arm) -> None:
-    arm, emu = emulated_arm()
-    respond, seen = emu.respond, []
+class ErrorFrameDevice:
+    """A device on a real pty that answers every request with an error frame of
+    `length` bytes (192, then filler) and, when `text` is set, the error-text request
+    with a valid 57-byte text frame built here by hand."""
 
-    def corrupt_h(payload: bytes) -> bytes | None:
-        reply = respond(payload)
-        if payload[:1] == b"H" and reply:
-            seen.append(payload)
-            return reply[:-1] + bytes((reply[-1] ^ 1,))
-        return reply
+    def __init__(self, length: int, text: bool) -> None:
+        self.master, slave = pty.openpty()
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        self._slave = slave
+        self.length, self.text = length, text
+        self.requests: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
 
-    arm.move_joints(Q)
-    emu.respond = corrupt_h  # type: ignore[method-assign]
-    with pytest.raises(BadCrc, match="after 1 try"):
-        arm.follow_trajectory([0.5, 1.0], [Q + 0.05, Q + 0.1])
-    assert len(seen) == 1  # a repeated H would replay the segment
-    assert emu._hbuf == [] and not settle(arm).moving
+    def _serve(self) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            try:
+                buf += os.read(self.master, 256)
+            except OSError:
+                return
+            while len(buf) >= 3 and len(buf) >= 5 + buf[2]:
+                payload, buf = buf[3 : 3 + buf[2]], buf[5 + buf[2] :]
+                self.requests.append(payload)
+                os.write(self.master, self._answer(payload))
+
+    def _answer(self, payload: bytes) -> bytes:
+        if payload == b"\x00\x00\x00\xc1" and self.text:
+            body = bytes((193, ord("C"), 0xF6, 1)) + b"refused by test".ljust(51, b"\0")
+            return body + crc_arc(body).to_bytes(2, "big")
+        return bytes((192, payload[0], 0xFF, 0x12, 0x34))[: self.length]
+
+    def close(self) -> None:
+        self._stop.set()
+        os.close(self.master)
+        os.close(self._slave)
 
 
-def test_a_refusal_midway_stops_the_motors_already_started(emulated_arm) -> None:
-    arm, emu = emulated_arm(time_scale=1.0)
-    emu.motors[2].calibrated = False  # motor 3 refuses, motors 1 and 2 were already sent
-    with pytest.raises(NotCalibrated, match="move"):
-        arm.move_joints([2.0, 0.5, 0.0, 0.0, 0.0])
-    settled = settle(arm)
-    assert abs(settled.encoders[0] - MODEL.encoders_from_joints([2.0, 0.5, 0, 0, 0])[0]) > 1000
+def crc_arc(data: bytes) -> int:
+    """CRC-16/ARC bit by bit (reflected 0x8005 = 0xA001, init 0), independent of the driver."""
+    crc = 0
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return crc
+
+
+@pytest.mark.parametrize("length", [3, 5])
+@pytest.mark.parametrize("text", [True, False])
+def test_error_frames_of_either_length_are_one_named_error(length: int, text: bool) -> None:
+    dev = ErrorFrameDevice(length, text)
+    try:
+        arm = Katana.open(dev.path, timeout=0.2, poll_interval=0.01)
+        t0 = time.monotonic()
+        with pytest.raises(FirmwareError) as info:
+            arm.ping()
+        if text:
+            assert info.value.code == -10 and info.value.text == "refused by test"
+            assert info.value.axis == 1
+        else:  # the error-text request itself got an error frame: no recursion
+            assert info.value.code == 0 and "error text unavailable" in info.value.text
+        assert dev.requests == [b"Z", b"\x00\x00\x00\xc1"]  # once each, not retried
+        with pytest.raises(FirmwareError, match="on command 0x4e"):
+            arm.read_encoders()
+        assert len(dev.requests) == 4
+        assert time.monotonic() - t0 < 30  # a deadline, not a speed target
+        arm.close()
+    finally:
+        dev.close()

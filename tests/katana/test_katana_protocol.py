@@ -1,8 +1,11 @@
-"""The KNI protocol byte for byte: CRC, the worked frames of KATANA.md, every reply's
-decoding, and the transport's checks against corrupted replies."""
+"""The KNI protocol byte for byte: CRC, the worked frames of docs/katana.md, every reply's
+decoding (with its content), fuzzing that reaches the decoders (random payloads framed
+with a valid CRC), and the transport's checks against corrupted and missing replies."""
 
 from __future__ import annotations
 
+import os
+import pty
 import struct
 
 import pytest
@@ -104,68 +107,146 @@ def test_decode_every_reply() -> None:
     assert _decode(p.trajectory_segment([p.Segment(0, 1, 0, 0, 0, 0)] * 6, 1), b"h\x01\x00").ok
     assert _decode(p.crash_limits(1, False), b"a\x01").ok
     assert _decode(p.parameters(1, 240), b"s\x01\x02\x03\x04\x05").values == b"\x01\x02\x03\x04\x05"
-    err = _decode(p.error_text(), p.encode_error_text(ord("C"), -10, 3, "axis collision"))
-    assert err == p.ErrorText(ord("C"), -10, 3, "axis collision")
+    # the error text built by hand: 193, command, signed code, axis, 51 bytes of ASCII
+    text = bytes((193, ord("C"), 0xF6, 3)) + b"axis collision".ljust(51, b"\0")
+    assert _decode(p.error_text(), text) == p.ErrorText(ord("C"), -10, 3, "axis collision")
 
 
 def test_reply_checks_name_the_problem() -> None:
     req = p.positions()
     good = p.reply_frame(b"n" + bytes(12))
-    with pytest.raises(ShortReply):
+    with pytest.raises(ShortReply, match="14 of 15 bytes"):
         p.check_reply(good[:-1], req)
-    with pytest.raises(BadCrc):
+    with pytest.raises(BadCrc, match="does not match its payload"):
         p.check_reply(good[:-1] + bytes((good[-1] ^ 1,)), req)
-    with pytest.raises(BadEcho):
+    with pytest.raises(BadEcho, match="starts with 0x64, expected 0x6e"):
         p.check_reply(p.reply_frame(b"d" + bytes(12)), req)
 
 
+def test_reply_frame_is_payload_then_big_endian_crc() -> None:
+    assert p.reply_frame(b"z") == b"z" + crc_by_hand(b"z").to_bytes(2, "big")
+    assert p.frame(b"123456789")[-2:] == bytes.fromhex("BB3D")
+
+
 def test_segment_polynomial_units() -> None:
-    seg = p.Segment(target=1000, duration=100, p0=0, p1=64 * 5, p2=1024 * 1, p3=32768 * -1 // 100)
-    assert seg.position(0) == 0
-    assert seg.position(10) == pytest.approx(50 + 100 - 1000 / 100 * 1.0 + 0.0, abs=1)
+    # p1 = 64·v, p2 = 1024·a, p3 = 32768·j: position(t) = v·t + a·t² + j·t³ (t in 10 ms)
+    seg = p.Segment(target=1000, duration=100, p0=7, p1=64 * 5, p2=1024 * 1, p3=-32768 // 100)
+    assert seg.position(0) == 7
+    assert seg.position(10) == pytest.approx(7 + 5 * 10 + 1 * 100 - 328 * 1000 / 32768)
     assert seg.position(1e9) == seg.position(100)
+    assert seg.coefficients() == struct.pack(">4h", 7, 320, 1024, -328)
 
 
-def test_transport_over_loop_names_timeouts_and_short_replies() -> None:
+def test_transport_over_loop_names_short_replies() -> None:
     # loop:// echoes the 8-byte request frame back: shorter than the 15-byte reply
-    port = serial.serial_for_url("loop://", timeout=0.05)
-    link = Transport(port)
+    link = Transport(serial.serial_for_url("loop://", timeout=0.05))
     with pytest.raises(ShortReply, match="8 of 15 bytes.*after 3 tries"):
         link.exchange(p.positions())
-    assert link.stats.retries == 2
-    silent = Transport(serial.serial_for_url("loop://", timeout=0.05))
-    silent._port.write = lambda data: len(data)  # type: ignore[method-assign]
-    with pytest.raises(DeviceTimeout):
-        silent.exchange(p.ping())
+    assert link.stats.retries == 2 and link.stats.failures == 1
 
 
-REQUESTS = [
+def test_transport_names_a_silent_device() -> None:
+    master, slave = pty.openpty()  # nobody answers on the other side
+    try:
+        with Transport.open(os.ttyname(slave), timeout=0.05) as link:
+            with pytest.raises(DeviceTimeout, match="no reply to 'Z' within 0.05 s"):
+                link.exchange(p.ping())
+            assert link.stats.retries == 2
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_segment_uploads_are_sent_once_reads_and_targets_are_retried() -> None:
+    assert not p.poly_segment(1, p.Segment(0, 1, 0, 0, 0, 0)).idempotent
+    assert not p.start_segments().idempotent
+    assert not p.trajectory_segment([p.Segment(0, 1, 0, 0, 0, 0)] * 6, 1).idempotent
+    assert p.set_motor(1, p.MOTOR_FREEZE, 0).idempotent and p.positions().idempotent
+
+
+def crc_by_hand(data: bytes) -> int:
+    crc = 0
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return crc
+
+
+def expected(request_: p.Request, payload: bytes):
+    """The decoded reply, written out from the reply layouts of docs/katana.md."""
+    c = payload[0]
+    if c == ord("b"):
+        return f"{payload[1]}.{payload[2]}"
+    if c == ord("n") and request_.payload == b"N\x03\x00":
+        return struct.unpack(">6h", payload[1:13])
+    if c == ord("n"):
+        return tuple(payload[1:7])
+    if c == ord("d"):
+        pos, vel, pwm = struct.unpack(">hhb", payload[3:8])
+        return p.MotorState(1, payload[1] != 0, payload[2], pos, vel, pwm)
+    if c == ord("c"):
+        return p.Ack(payload[1] != 0, payload[2:])
+    if c == ord("e"):
+        return p.Sensors(payload[1] != 0, tuple(payload[2:18]))
+    if c == ord("s"):
+        return p.Parameters(payload[1:])
+    if c == 193:
+        return (payload[1], struct.unpack(">b", payload[2:3])[0], payload[3])
+    return None
+
+
+FUZZED = [
     p.get_firmware(),
-    p.ping(),
-    p.identify(),
     p.set_motor(1, 24, 0),
     p.motor_state(1),
     p.positions(),
     p.flags(),
     p.sensors(),
-    p.start_segments(),
-    p.crash_limits(1, True),
     p.parameters(1, 240),
     p.error_text(),
-    p.poly_segment(1, p.Segment(0, 1, 0, 0, 0, 0)),
 ]
 
 
-@given(st.sampled_from(REQUESTS), st.binary(max_size=90))
-def test_any_reply_bytes_decode_or_raise_a_link_error(request_: p.Request, raw: bytes) -> None:
-    try:
-        payload = p.check_reply(raw, request_)
-    except (ShortReply, BadCrc, BadEcho):
-        return
-    request_.decode(payload)
-
-
-@given(st.sampled_from(REQUESTS), st.binary(min_size=90, max_size=90))
-def test_every_well_framed_reply_decodes(request_: p.Request, body: bytes) -> None:
+@given(st.sampled_from(FUZZED), st.binary(min_size=90, max_size=90))
+def test_random_payloads_with_a_valid_crc_reach_the_decoder(request_: p.Request, body) -> None:
     payload = bytes((request_.echo,)) + body[: request_.reply_len - 1]
-    request_.decode(p.check_reply(p.reply_frame(payload), request_))
+    decoded = request_.decode(p.check_reply(p.reply_frame(payload), request_))
+    want = expected(request_, payload)
+    if isinstance(decoded, p.FirmwareVersion):
+        assert str(decoded) == want
+    elif isinstance(decoded, p.ErrorText):
+        assert (decoded.command, decoded.code, decoded.axis) == want
+        assert len(decoded.text) <= 51 and decoded.text == decoded.text.strip()
+    else:
+        assert decoded == want
+
+
+@given(st.sampled_from(FUZZED), st.integers(1, 89), st.binary(min_size=89, max_size=89))
+def test_wrong_length_replies_with_a_valid_crc_are_short_or_rejected(
+    request_: p.Request, length: int, body: bytes
+) -> None:
+    payload = bytes((request_.echo,)) + body[: length - 1]
+    raw = p.reply_frame(payload)
+    if length < request_.reply_len:
+        with pytest.raises(ShortReply, match=f"{len(raw)} of {request_.reply_len + 2} bytes"):
+            p.check_reply(raw, request_)
+    elif length == request_.reply_len:
+        assert p.check_reply(raw, request_) == payload
+    else:  # the CRC is read at the fixed position: it checks the first reply_len bytes
+        try:
+            got = p.check_reply(raw, request_)
+        except BadCrc:
+            return
+        assert got == payload[: request_.reply_len]
+
+
+@given(st.sampled_from(FUZZED), st.binary(min_size=1, max_size=90), st.integers(0, 15))
+def test_one_flipped_bit_is_always_caught(request_: p.Request, body: bytes, bit: int) -> None:
+    payload = (bytes((request_.echo,)) + body)[: request_.reply_len].ljust(
+        request_.reply_len, b"\0"
+    )
+    raw = bytearray(p.reply_frame(payload))
+    raw[(bit // 8) % len(raw)] ^= 1 << (bit % 8)
+    with pytest.raises((BadCrc, BadEcho)):
+        p.check_reply(bytes(raw), request_)
