@@ -1,0 +1,89 @@
+"""What the simulated world holds and where (docs/sim.md, "World layout").
+
+Frames: ``map`` is the world frame (REP-103/105, z up, floor z = 0). ``base_link`` is the
+base's rotation centre on the floor (x forward). The arm's mounting plate sits at
+:data:`ARM_MOUNT` in ``base_link`` with the same axes; the arm frame is
+``SHOULDER_HEIGHT`` above the plate (:mod:`sim_stubs.world.arm`). The wrist camera is at
+``tool_from_camera`` in the tool (grasp) frame, OpenCV axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from perception.geometry import CameraIntrinsics, rotation_about
+
+from .arm import HandGeometry
+from .objects import OBJECT_NAMES, WorldObject, world_object
+
+BASE_SIZE = (0.455, 0.381, 0.237)
+"""Pioneer-3-DX-like base body: length, width, height of the top plate above the floor (m)."""
+WHEEL_RADIUS = 0.0975
+"""m."""
+WHEEL_TRACK = 0.330
+"""m, distance between the wheel centres."""
+ARM_MOUNT = (0.10, 0.0, BASE_SIZE[2])
+"""Position of the arm's mounting plate in base_link (m); same axes as base_link."""
+
+
+def default_tool_from_camera() -> NDArray[np.float64]:
+    """The wrist camera in the tool frame (4×4, OpenCV axes): beside the palm, 45 mm along
+    −y and 70 mm behind the pad centres, looking along the approach and tilted 8° towards
+    it; image x along the closing axis."""
+    pose = np.eye(4)
+    pose[:3, :3] = rotation_about((1.0, 0.0, 0.0), -math.radians(8.0))
+    pose[:3, 3] = (0.0, -0.045, -0.070)
+    return pose
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """A table: top centre in map (m) and its extent along map x and y (m)."""
+
+    center: tuple[float, float, float] = (1.0, 0.0, 0.40)
+    size: tuple[float, float] = (0.6, 0.8)
+    thickness: float = 0.03
+
+
+@dataclass(frozen=True, eq=False)
+class WorldConfig:
+    """Everything that makes one world: the object (a name of :data:`OBJECT_NAMES` or a
+    :class:`WorldObject`), the seed (object placement on the table, textures), the table,
+    the base's start pose (x, y, θ in map), the hand, the wrist camera and its
+    intrinsics, the physics time step (s) and the texture resolution (texels)."""
+
+    obj: str | WorldObject = "box"
+    seed: int = 0
+    table: TableSpec = TableSpec()
+    base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    hand: HandGeometry = HandGeometry()
+    tool_from_camera: NDArray[np.float64] = field(default_factory=default_tool_from_camera)
+    intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics.default)
+    timestep: float = 0.002
+    texture_size: int = 1024
+    object_margin: float = 0.15
+    object_pose: tuple[float, float, float] | None = None
+
+    def world_object(self) -> WorldObject:
+        """The object, built if given by name."""
+        if isinstance(self.obj, WorldObject):
+            return self.obj
+        if self.obj not in OBJECT_NAMES:
+            raise ValueError(f"unknown object '{self.obj}' (known: {', '.join(OBJECT_NAMES)})")
+        return world_object(self.obj)
+
+    def placement(self) -> tuple[float, float, float]:
+        """The object's start (x, y, yaw) on the table (map, m, rad): ``object_pose`` if
+        given, else drawn from the seed inside the table less ``object_margin``."""
+        if self.object_pose is not None:
+            return self.object_pose
+        rng = np.random.default_rng(self.seed)
+        cx, cy, _ = self.table.center
+        hx = max(self.table.size[0] / 2 - self.object_margin, 0.0)
+        hy = max(self.table.size[1] / 2 - self.object_margin, 0.0)
+        x, y = cx + rng.uniform(-hx, hx), cy + rng.uniform(-hy, hy)
+        return float(x), float(y), float(rng.uniform(-math.pi, math.pi))

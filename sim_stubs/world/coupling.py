@@ -1,0 +1,186 @@
+"""The loop between the emulators and the physics (docs/sim.md, "Coupling").
+
+:meth:`Coupling.sync` reads the arm emulator's joint state and the base emulator's true
+pose at the arm emulator's clock, advances the world to that time and feeds the physics
+back into the arm emulator:
+
+- gripper: while the gripper motor closes, the fingers' servo follows its encoder; when
+  both pads touch the object and the fingers lag behind the encoder, the motor is blocked
+  at the encoder of the fingers' real gap (``block_motor``) and the fingers squeeze with
+  their force limit; the block follows the fingers if they close further, and is removed
+  when the motor opens again or the fingers lose the object. An empty grasp closes fully.
+- collisions: a robot part in the table or the object outside a grasp crashes the motor
+  that drives it there (``crash_motor``) once per contact episode (again only if the
+  contact gets deeper by ``RECRASH_DEPTH``); the base touching anything stalls the base.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import arm
+from .emulators import BaseLike, KatanaLike
+from .physics import SQUEEZE_TARGET, Collision, StepReport, World
+
+OPEN_MARGIN = 200
+"""ticks: the fingers closed this much beyond the encoder move the block after them."""
+OPEN_TICKS = 20
+"""ticks: the gripper encoder rising this much between two syncs means it opens."""
+LOST_TIME = 0.3
+"""s (simulated) without both pads on the object after which a block is given up."""
+APPROACH_PUSH = 0.001
+"""m: once blocked, each finger aims this far into the object until both pads touch."""
+CLOSED_GAP = 0.001
+"""m: fingers closer than this hold nothing."""
+RECRASH_DEPTH = 0.002
+"""m: a contact this much deeper than at its crash crashes again."""
+MAX_LAG = 0.5
+"""s (simulated): the physics skips ahead instead of catching up beyond this."""
+
+
+@dataclass
+class CouplingStats:
+    """Counters: syncs, physics steps run, simulated seconds skipped when the machine
+    was too slow, crashes and blocks sent to the arm emulator, the last collisions."""
+
+    syncs: int = 0
+    skipped: float = 0.0
+    crashes: int = 0
+    blocks: int = 0
+    last_collisions: tuple[Collision, ...] = field(default_factory=tuple)
+
+
+class Coupling:
+    """Couples one :class:`World` with an arm emulator and (optionally) a base emulator."""
+
+    def __init__(self, world: World, katana: KatanaLike, base: BaseLike | None = None) -> None:
+        self.world = world
+        self.katana = katana
+        self.base = base
+        self.stats = CouplingStats()
+        self._started = False
+        self._t0 = 0.0
+        self._last_grip_enc: int | None = None
+        self._block: int | None = None  # gripper encoder of the active block
+        self._squeezing = False  # both pads reached the object since the block
+        self._touch_time = 0.0  # simulated s when the pads last touched (or the block began)
+        self._crash_depth: float | None = None  # depth at the last crash, None: no contact
+        self._base_stalled = False
+        self._max_opening = world.config.hand.max_opening
+
+    def _inputs(self) -> tuple[float, np.ndarray, tuple[float, float, float], int]:
+        t = self.katana.now()
+        q = arm.ros_from_kni(self.katana.joint_angles())
+        grip = int(self.katana.motor_encoders()[arm.GRIPPER_MOTOR])
+        base = self.base.true_pose() if self.base is not None else self.world.config.base_start
+        return t, q, base, grip
+
+    def sync(self) -> StepReport | None:
+        """One round: read the emulators, step the world to their time, feed back.
+        Returns the world's report, or None when no physics step was due."""
+        t, q, base, grip = self._inputs()
+        w = self.world
+        with w.lock:
+            if not self._started:
+                self._started, self._t0 = True, t
+                w.teleport(q, base)
+                self._last_grip_enc = grip
+            sim_t = t - self._t0
+            if sim_t - w.time > MAX_LAG:
+                self.stats.skipped += sim_t - w.time - MAX_LAG
+                w.skip_to(sim_t - MAX_LAG)
+            report = w.advance(sim_t, q, base, self._grip_target(grip))
+        self.stats.syncs += 1
+        self._gripper_feedback(grip, report)
+        self._collision_feedback(report)
+        self._last_grip_enc = grip
+        return report
+
+    # ---- gripper ---------------------------------------------------------------------
+
+    def _grip_target(self, grip: int) -> float:
+        if self._block is not None and self._squeezing:
+            return SQUEEZE_TARGET
+        target = arm.opening_from_encoder(grip, self._max_opening) / 2
+        return target - APPROACH_PUSH if self._block is not None else target
+
+    def _gripper_feedback(self, grip: int, report: StepReport) -> None:
+        both = all(report.pad_contact)
+        if self._block is None:
+            closing = self._last_grip_enc is not None and grip < self._last_grip_enc
+            g1, g2 = report.pad_gaps
+            if closing and g1 is not None and g2 is not None:
+                meet = report.opening - max(g1, 0.0) - max(g2, 0.0)
+                self._set_block(arm.encoder_from_opening(meet, self._max_opening), report.time)
+            return
+        if self._last_grip_enc is not None and grip > self._last_grip_enc + OPEN_TICKS:
+            self._unblock()  # the motor opens
+            return
+        if both:
+            self._squeezing, self._touch_time = True, report.time
+            reached = arm.encoder_from_opening(report.opening, self._max_opening)
+            if reached < grip - OPEN_MARGIN:
+                self._set_block(reached, report.time)
+        elif report.time - self._touch_time > LOST_TIME or report.opening < CLOSED_GAP:
+            self._unblock()
+
+    def _set_block(self, encoder: int, now: float) -> None:
+        if self._block is None:
+            self.stats.blocks += 1
+            self._touch_time, self._squeezing = now, False
+        self._block = encoder
+        self.katana.block_motor(arm.GRIPPER_MOTOR, encoder)
+
+    def _unblock(self) -> None:
+        self._block, self._squeezing = None, False
+        self.katana.block_motor(arm.GRIPPER_MOTOR, None)
+
+    # ---- collisions ------------------------------------------------------------------
+
+    def _collision_feedback(self, report: StepReport) -> None:
+        arm_hits = [c for c in report.collisions if c.motor is not None]
+        base_hit = any(c.motor is None for c in report.collisions)
+        if self.base is not None and base_hit != self._base_stalled:
+            self._base_stalled = base_hit
+            self.base.stall(base_hit)
+        if report.collisions:
+            self.stats.last_collisions = report.collisions
+        if not arm_hits:
+            self._crash_depth = None
+            return
+        worst = max(arm_hits, key=lambda c: c.depth)
+        if self._crash_depth is None or worst.depth > self._crash_depth + RECRASH_DEPTH:
+            assert worst.motor is not None
+            self.katana.crash_motor(worst.motor)
+            self.stats.crashes += 1
+            self._crash_depth = worst.depth
+
+
+class CouplingThread:
+    """Runs :meth:`Coupling.sync` every ``period`` s of wall time in a daemon thread."""
+
+    def __init__(self, coupling: Coupling, period: float = 0.005) -> None:
+        self.coupling = coupling
+        self.period = period
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name="sim-world-physics")
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                start = time.monotonic()
+                self.coupling.sync()
+                self._stop.wait(max(0.0, self.period - (time.monotonic() - start)))
+        except BaseException as exc:  # noqa: BLE001 - kept for close() and the world query
+            self.error = exc
+
+    def close(self) -> None:
+        """Stop the loop (idempotent)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)

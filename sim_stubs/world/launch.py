@@ -1,0 +1,182 @@
+"""Start the whole simulated robot in-process: ``launch(SimConfig(...)) -> SimRobot``
+(docs/sim.md, "Launching").
+
+It builds the world, starts the Katana and base emulators and serves them where the real
+drivers can open them (``SimRobot.katana_port``, ``SimRobot.base_port``: a pty path or a
+``socket://127.0.0.1:PORT`` URL), runs the physics thread that couples them to the world,
+and serves the camera and true-state keys on Zenoh (an existing session, or a new one
+listening on ``SimConfig.listen``).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+from numpy.typing import ArrayLike
+
+from .config import WorldConfig
+from .coupling import Coupling, CouplingThread
+from .emulators import BaseLike, KatanaLike, make_base, make_katana
+from .objects import OBJECT_NAMES
+from .physics import World
+from .render import RenderThread, encode_png, overview_viewpoint
+from .serve import WorldServer, check_robot_name
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How to start the simulated robot.
+
+    ``object``: the object on the table (:data:`OBJECT_NAMES`); ``seed``: its placement
+    and textures, and the base's odometry drift; ``robot``: the NAME in the keys;
+    ``session``: a Zenoh session to serve on (None: open one listening on ``listen``, e.g.
+    ``tcp/127.0.0.1:7448``; None: a free loopback port); ``time_scale``: emulated seconds
+    per wall second for both emulators and the physics; ``ports``: "pty" or "tcp" for the
+    emulators; ``katana_calibrated``: start the arm as if calibrated; ``world``: the rest of
+    the world (table, base start, hand, camera), its object and seed replaced by the above.
+    """
+
+    object: str = "box"
+    seed: int = 0
+    robot: str = "sim"
+    session: zenoh.Session | None = None
+    listen: str | None = None
+    time_scale: float = 1.0
+    ports: str = "pty"
+    katana_calibrated: bool = False
+    world: WorldConfig = field(default_factory=WorldConfig)
+
+    def check(self) -> None:
+        """ValueError naming the first bad field."""
+        if self.object not in OBJECT_NAMES:
+            raise ValueError(f"unknown object '{self.object}' (known: {', '.join(OBJECT_NAMES)})")
+        check_robot_name(self.robot)
+        if not (isinstance(self.time_scale, int | float) and math.isfinite(self.time_scale)
+                and 0 < self.time_scale <= 100):
+            raise ValueError(f"time scale must be in (0, 100], got {self.time_scale!r}")
+        if self.ports not in ("pty", "tcp"):
+            raise ValueError(f"ports must be 'pty' or 'tcp', got {self.ports!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+
+def free_loopback_endpoint() -> str:
+    """A tcp/127.0.0.1:PORT endpoint on a port that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _session(listen: str) -> zenoh.Session:
+    from hardware.nodekit.zenoh_config import loopback_config
+
+    return zenoh.open(loopback_config(listen=(listen,)))
+
+
+class SimRobot:
+    """The running simulated robot. Attributes: ``katana_port``, ``base_port`` (what the
+    drivers open), ``endpoint`` (the Zenoh endpoint it listens on, None with a given
+    session), ``robot`` (NAME), ``world``, ``katana``, ``base``, ``coupling``."""
+
+    def __init__(self, config: SimConfig, world: World, katana: KatanaLike, base: BaseLike,
+                 session: zenoh.Session, own_session: bool, endpoint: str | None) -> None:
+        self.config = config
+        self.robot = config.robot
+        self.world, self.katana, self.base = world, katana, base
+        self.endpoint = endpoint
+        self._session, self._own_session = session, own_session
+        self.katana_port = self._serve(katana)
+        self.base_port = self._serve(base)
+        self.coupling = Coupling(world, katana, base)
+        self._renders = RenderThread(world)
+        self._physics = CouplingThread(self.coupling)
+        self._server = WorldServer(session, config.robot, self._renders, self.true_state)
+        self._closed = False
+
+    def _serve(self, emulator: Any) -> str:
+        if self.config.ports == "tcp":
+            return f"socket://127.0.0.1:{emulator.serve_tcp(0)}"
+        return str(emulator.serve_pty())
+
+    def true_state(self) -> dict[str, Any]:
+        """The ``sim/world`` payload now (true values, map frame)."""
+        with self.world.lock:
+            state = self.world.true_state(time.time())
+        stats = self.coupling.stats
+        state["physics"] = {"crashes": stats.crashes, "gripper_blocks": stats.blocks,
+                            "skipped": stats.skipped,
+                            "error": None if self._physics.error is None
+                            else str(self._physics.error)}
+        return state
+
+    def picture(self, path: str | Path | None = None, eye: ArrayLike | None = None,
+                target: ArrayLike | None = None, size: tuple[int, int] = (800, 600)) -> bytes:
+        """PNG of the world now from ``eye`` looking at ``target`` (map, m; default the
+        fixed overview viewpoint); written to ``path`` when given."""
+        default_eye, default_target = overview_viewpoint(self.world)
+        e = default_eye if eye is None else np.asarray(eye, float)
+        t = default_target if target is None else np.asarray(target, float)
+
+        def shoot(r: Any) -> bytes:
+            r.sync()
+            return encode_png(r.picture(e, t, size))
+
+        png = self._renders.call(shoot)
+        if path is not None:
+            Path(path).write_bytes(png)
+        return png
+
+    def placement_error(self, target: ArrayLike) -> float:
+        """Horizontal distance (m) from the object's true position to ``target`` (x, y[, z]
+        in map): how far from the place target the object stands."""
+        with self.world.lock:
+            pos, _ = self.world.object_pose()
+        goal = np.asarray(target, float)
+        return float(np.hypot(*(pos[:2] - goal[:2])))
+
+    def close(self) -> None:
+        """Stop everything that :func:`launch` started (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._server.close()
+        self._physics.close()
+        self._renders.close()
+        for emulator in (self.katana, self.base):
+            emulator.close()
+        if self._own_session:
+            self._session.close()
+
+    def __enter__(self) -> SimRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def launch(config: SimConfig = SimConfig()) -> SimRobot:
+    """Start the simulated robot of ``config``; ValueError names a bad field."""
+    config.check()
+    world_config = replace(config.world, obj=config.object, seed=config.seed)
+    world = World(world_config)
+    katana = make_katana(config.time_scale, calibrated=config.katana_calibrated)
+    base = make_base(config.time_scale, config.seed, world_config.base_start)
+    endpoint, own = None, config.session is None
+    try:
+        if own:
+            endpoint = config.listen or free_loopback_endpoint()
+            session = _session(endpoint)
+        else:
+            session = config.session  # type: ignore[assignment]
+        return SimRobot(config, world, katana, base, session, own, endpoint)
+    except BaseException:
+        katana.close()
+        base.close()
+        raise

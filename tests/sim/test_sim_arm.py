@@ -1,0 +1,137 @@
+"""The arm and the hand in the world follow the Katana emulator, driven by the real driver
+over a pty: forward kinematics against hand-computed numbers (docs/sim.md, "The arm"),
+the gripper stopping at an object's width and closing fully when empty, and a collision
+with the table crashing the motor that drives the arm into it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_stubs.world import arm
+from sim_stubs.world.config import ARM_MOUNT, TableSpec, WorldConfig
+
+from .conftest import SMALL_TEXTURES, run_until, settled
+
+
+
+def _down_at(rho: float, z: float) -> np.ndarray:
+    """Joints (rad) that put the tool at (rho, 0, z) in the arm frame, pointing straight
+    down with its closing axis along −x (elbow up; two-link inverse kinematics)."""
+    wz = z + arm.TOOL_LENGTH
+    l1, l2 = arm.UPPER_ARM, arm.FOREARM
+    q3 = -math.acos((rho**2 + wz**2 - l1**2 - l2**2) / (2 * l1 * l2))
+    q2 = math.atan2(wz, rho) - math.atan2(l2 * math.sin(q3), l1 + l2 * math.cos(q3))
+    return np.array([0.0, q2, q3, q2 + q3 + math.pi / 2, math.pi / 2])
+
+
+DOWN = _down_at(0.3143, -0.2982)
+"""The hand straight down 0.314 m in front of the shoulder, 0.298 m below it."""
+ABOVE = _down_at(0.3143, -0.2982 + 0.08)
+"""The same, 8 cm higher."""
+DESCENT = np.array([_down_at(0.3143, -0.2982 + 0.08 * (1 - k / 8)) for k in range(9)])
+"""Waypoints from ABOVE straight down to DOWN."""
+PAD_CLEARANCE = 0.045
+"""m between the table top and the grasp origin in the DOWN pose (fingertips 15 mm above)."""
+
+
+def _map_tool(q: np.ndarray) -> np.ndarray:
+    pose = arm.forward(q)
+    pose[:3, 3] += np.array(ARM_MOUNT) + [0.0, 0.0, arm.SHOULDER_HEIGHT]
+    return pose
+
+
+def _table_under(q: np.ndarray, object_offset: float = 0.0) -> WorldConfig:
+    """A table whose top is PAD_CLEARANCE below the tool of `q` (base at the origin), the
+    box standing under the tool (shifted by `object_offset` m along map x)."""
+    tool = _map_tool(q)[:3, 3]
+    top = float(tool[2] - PAD_CLEARANCE)
+    return WorldConfig(table=TableSpec((tool[0] + 0.225, 0.0, top), (0.5, 0.8)),
+                       object_pose=(float(tool[0] + object_offset), float(tool[1]), 0.0),
+                       texture_size=SMALL_TEXTURES)
+
+
+@pytest.mark.parametrize(("q", "position", "approach", "closing"), [
+    # stretched out along +x: L1 + L2 + L3 + L4 = 0.190 + 0.139 + 0.1473 + 0.166
+    ((0, 0, 0, 0, 0), (0.6423, 0, 0), (1, 0, 0), (0, 1, 0)),
+    # straight up
+    ((0, math.pi / 2, 0, 0, 0), (0, 0, 0.6423), (0, 0, 1), (0, 1, 0)),
+    # pan 90°, elevations e1 = 0.5, e2 = −0.5, e3 = −1.0 rad:
+    # ρ = 0.329 cos 0.5 + 0.3133 cos 1.0 = 0.458001, z = 0.051 sin 0.5 − 0.3133 sin 1.0
+    # = −0.239182; roll 0.3 turns the closing axis (−1, 0, 0) by −0.3 about the approach
+    ((math.pi / 2, 0.5, -1.0, 0.5, 0.3), (0, 0.458001, -0.239182), (0, 0.540302, -0.841471),
+     (-0.955336, -0.248672, -0.159670)),
+])
+def test_the_tool_frame_follows_the_commanded_joints(rig, q, position, approach, closing):
+    far_table = WorldConfig(table=TableSpec((2.5, 0.0, 0.4)), texture_size=SMALL_TEXTURES)
+    driver, firmware, world, coupling = rig(far_table)
+    driver.move_joints(q, wait=False)
+    run_until(coupling, settled(coupling, firmware))
+    tool_in_arm = np.linalg.inv(world.arm_frame_pose()) @ world.tool_pose()
+    np.testing.assert_allclose(tool_in_arm[:3, 3], position, atol=3e-4)
+    np.testing.assert_allclose(tool_in_arm[:3, 2], approach, atol=1e-3)
+    np.testing.assert_allclose(tool_in_arm[:3, 0], closing, atol=1e-3)
+    np.testing.assert_allclose(driver.read_joints(), q, atol=1e-3)
+    assert coupling.stats.crashes == 0
+
+
+def test_the_arm_frame_stands_on_the_base_at_its_mount(rig):
+    _, _, world, coupling = rig()
+    coupling.sync()
+    frame = world.arm_frame_pose()
+    np.testing.assert_allclose(frame[:3, 3], [ARM_MOUNT[0], 0.0, ARM_MOUNT[2] + 0.2015],
+                               atol=1e-9)
+    np.testing.assert_allclose(frame[:3, :3], np.eye(3), atol=1e-9)
+
+
+def _close_gripper(rig, config: WorldConfig):
+    driver, firmware, world, coupling = rig(config)
+    driver.move_joints(ABOVE, wait=False)  # over the object, then straight down around it
+    run_until(coupling, settled(coupling, firmware))
+    driver.follow_trajectory(np.linspace(0.0, 4.0, len(DESCENT)), DESCENT, wait=False)
+    run_until(coupling, settled(coupling, firmware))
+    assert coupling.stats.crashes == 0
+    driver.gripper(close=True, wait=False)
+    run_until(coupling, settled(coupling, firmware, rounds=30))
+    return driver, firmware, world, coupling
+
+
+def test_the_gripper_stops_at_the_object_and_its_encoder_says_so(rig):
+    driver, firmware, world, coupling = _close_gripper(rig, _table_under(DOWN))
+    opening = world.opening()
+    assert 0.027 < opening <= 0.0301  # the 30 mm box, pads squeezed less than 1.5 mm each
+    encoder = driver.read_encoders()[5]
+    assert abs(encoder - arm.encoder_from_opening(opening)) < 300  # ≈ 0.3 mm
+    assert world.held()
+    assert coupling.stats.blocks >= 1 and coupling.stats.crashes == 0
+    driver.gripper(close=False, wait=False)
+    run_until(coupling, settled(coupling, firmware, rounds=30))
+    assert driver.read_encoders()[5] == arm.GRIPPER_OPEN_ENCODER
+    assert world.opening() > 0.049 and not world.held()
+
+
+def test_an_empty_gripper_closes_fully(rig):
+    driver, firmware, world, coupling = _close_gripper(rig, _table_under(DOWN, 0.20))
+    assert driver.read_encoders()[5] == arm.GRIPPER_CLOSED_ENCODER
+    assert world.opening() < 0.0005
+    assert coupling.stats.blocks == 0
+
+
+def test_driving_the_hand_into_the_table_crashes_the_shoulder(rig):
+    driver, firmware, world, coupling = rig(_table_under(DOWN, 0.20))
+    driver.move_joints(DOWN, wait=False)
+    run_until(coupling, settled(coupling, firmware))
+    assert coupling.stats.crashes == 0
+    lower = DOWN.copy()
+    lower[1] = 0.0  # the shoulder down: the fingertips would end 6 cm inside the table
+    driver.move_joints(lower, wait=False)
+    run_until(coupling, lambda: coupling.stats.crashes > 0, deadline=20.0)
+    run_until(coupling, lambda: driver.read_flags()[1] == 40, deadline=5.0)
+    assert {c.motor for c in coupling.stats.last_collisions} == {1}
+    assert any(c.other_geom.startswith("table") for c in coupling.stats.last_collisions)
+    stopped_at = driver.read_joints()[1]
+    assert stopped_at > lower[1] + 0.05  # it stopped on contact, far from its target
+    run_until(coupling, settled(coupling, firmware))
+    assert driver.read_joints()[1] == pytest.approx(stopped_at, abs=1e-4)
