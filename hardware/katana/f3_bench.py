@@ -1,0 +1,374 @@
+"""F3 benchmarks: ``python -m hardware.katana.f3_bench stance|correct [--json]``.
+
+- ``stance``: choose the base stop pose η for one object on the table from 10 drive starts
+  (the EKF's predicted covariance per start and η), timing the start-dependent part.
+- ``correct``: the re-correction after the drive on rendered wrist views (sim_stubs.scene,
+  depth standing in for the wrist camera's stereo) with known base errors of 1, 3 and 5 cm
+  (and as many degrees): hand error before/after, how many planned grasps stay feasible
+  without re-planning, refusals, seconds per step.
+
+The simulated set-up (docs/f3.md §5): the map's z = 0 is the floor, the table top is at
+``TABLE_HEIGHT``; the scene's world is the map lowered by it. Everything is composed here
+(an entry point): the library modules stay pure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from grasp.uncertainty import Stance, planar_pose
+
+F = NDArray[np.float64]
+TABLE_HEIGHT = 0.35
+"""m, the simulated table top above the floor (map z = 0)."""
+OBJECT_AT = (0.0, 0.28)
+"""(x, y) m of the object on the scene's 0.8 m table, 0.12 m from its +y edge; the box's
+long side runs along the edge, so the arm reaches it from that edge with tilted
+approaches (straight down is beyond the Katana's reach from a base at the table)."""
+START_COVARIANCE = np.diag([0.01**2, 0.01**2, math.radians(1.0) ** 2])
+"""The base's covariance at the drive start (1 cm, 1°)."""
+MODEL_COVARIANCE = np.eye(3) * 0.002**2
+"""The model's position error in map (2 mm per axis)."""
+PRIOR_COVARIANCE = np.diag([0.05**2, 0.05**2, math.radians(5.0) ** 2])
+"""The base's covariance on arrival in the re-correction benchmark (5 cm, 5°)."""
+
+
+def predictor(p0: F = START_COVARIANCE):
+    """(start, goal) → covariance at the goal from the base's EKF model (coarse steps)."""
+    from hardware.base.ekf import MotionNoise, planned_poses, propagate_covariance
+
+    noise = MotionNoise()
+    return lambda start, goal: propagate_covariance(
+        p0, planned_poses(start, goal, 0.1, math.radians(10.0)), noise
+    )
+
+
+def _scene_objects(name: str):
+    from grasp.cloud import OrientedCloud
+    from sim_stubs.objects import ObjectMesh, builtin_object
+
+    mesh = builtin_object(name)
+    shift = np.array([OBJECT_AT[0], OBJECT_AT[1], 0.0])
+    moved = ObjectMesh(mesh.name, mesh.vertices + shift, mesh.faces, mesh.uv)
+    truth = moved.surface(20000, 0)
+    model = OrientedCloud(truth.points + [0.0, 0.0, TABLE_HEIGHT], truth.normals)
+    return moved, model
+
+
+def home_stance() -> Stance:
+    """The base's nominal stop pose facing the table's +y edge, in front of the object."""
+    from grasp.stance import BaseGeometry
+
+    geometry = BaseGeometry()
+    y = 0.4 + geometry.radius + geometry.clearance
+    return Stance(np.array([OBJECT_AT[0], y, -math.pi / 2]), geometry.base_from_arm)
+
+
+def wrist_views(
+    stance: Stance,
+    target: F,
+    count: int = 4,
+    distance: float = 0.22,
+    elevation: float = math.radians(40.0),
+    spread: float = math.radians(100.0),
+) -> F:
+    """``count`` camera poses (world_from_camera, OpenCV axes, map) looking at ``target``
+    from the arm's side, planned in the arm's frame at ``stance.eta`` (the estimate)."""
+    from perception.geometry import look_at
+
+    arm = stance.map_from_arm[:3, 3]
+    toward = math.atan2(arm[1] - target[1], arm[0] - target[0])
+    az = toward + np.linspace(-spread / 2, spread / 2, count)
+    eye = target + distance * np.column_stack(
+        [
+            np.cos(elevation) * np.cos(az),
+            np.cos(elevation) * np.sin(az),
+            np.full(count, np.sin(elevation)),
+        ]
+    )
+    return look_at(eye, target)
+
+
+def observe(
+    scene,
+    cams_est: F,
+    eta_true: F,
+    eta_est: F,
+    roi_centre: F,
+    depth_noise: float,
+    rng: np.random.Generator,
+) -> F:
+    """Partial cloud (map as the robot believes it) from views planned at ``eta_est``
+    while the base truly stands at ``eta_true``."""
+    from perception.register import depth_cloud
+
+    moved = planar_pose(*eta_true) @ np.linalg.inv(planar_pose(*eta_est))
+    lower = np.eye(4)
+    lower[2, 3] = -TABLE_HEIGHT
+    depths = []
+    for cam in cams_est:
+        depth = scene.render_depth(lower @ moved @ cam)
+        if depth_noise > 0:
+            depth = depth + rng.normal(0.0, depth_noise, depth.shape).astype(depth.dtype)
+        depths.append(depth)
+    k = scene.intrinsics
+    return depth_cloud(depths, cams_est, k.fx, k.fy, k.cx, k.cy, roi_centre, 0.12, TABLE_HEIGHT)
+
+
+def hand_error(grasp: F, eta_used: F, eta_true: F, mount: F) -> tuple[float, float]:
+    """(position m, angle rad) between the hand pose commanded for ``eta_used`` and the one
+    needed at ``eta_true``, both in the arm frame."""
+    cmd = np.linalg.inv(planar_pose(*eta_used) @ mount) @ grasp
+    need = np.linalg.inv(planar_pose(*eta_true) @ mount) @ grasp
+    rel = np.linalg.inv(need) @ cmd
+    angle = math.acos(min(1.0, max(-1.0, (np.trace(rel[:3, :3]) - 1) / 2)))
+    return float(np.linalg.norm(rel[:3, 3])), angle
+
+
+@dataclass(frozen=True)
+class Trial:
+    error_m: float
+    error_rad: float
+    before_m: float
+    before_rad: float
+    after_m: float
+    after_rad: float
+    refused: str | None
+    replan: bool
+    seconds_register: float
+    seconds_recheck: float
+
+
+def correction_trial(
+    scene,
+    model,
+    grasp: F,
+    planned_f3: float,
+    nominal: Stance,
+    error: F,
+    views: int,
+    depth_noise: float,
+    rng: np.random.Generator,
+) -> Trial:
+    """One drive: the base stops at nominal ⊕ error while believing it is at nominal."""
+    from grasp.recheck import recheck_grasp
+    from hardware.base.ekf import BasePoseEKF
+    from hardware.katana.reach import KatanaReach
+    from perception.register import ekf_measurement, fuse_base_pose, register
+
+    eta_est = nominal.eta
+    eta_true = eta_est + error
+    mount = nominal.base_from_arm
+    centre = model.points.mean(axis=0)
+    cams = wrist_views(nominal, centre, views)
+    cloud = observe(scene, cams, eta_true, eta_est, centre, depth_noise, rng)
+    before = hand_error(grasp, eta_est, eta_true, mount)
+    t0 = time.perf_counter()
+    reg = register(cloud, model)
+    t1 = time.perf_counter()
+    if not reg.ok:
+        return Trial(*_err(error), *before, math.nan, math.nan, reg.reason, True, t1 - t0, 0.0)
+    m = ekf_measurement(reg, eta_est, MODEL_COVARIANCE)
+    ekf = BasePoseEKF(*fuse_base_pose(eta_est, PRIOR_COVARIANCE, m))
+    corrected = Stance(ekf.mean, mount, ekf.covariance, MODEL_COVARIANCE)
+    check = recheck_grasp(grasp, corrected, KatanaReach.at_stance, planned_f3)
+    t2 = time.perf_counter()
+    after = hand_error(grasp, ekf.mean, eta_true, mount)
+    return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1)
+
+
+def _err(error: F) -> tuple[float, float]:
+    return float(np.hypot(error[0], error[1])), abs(float(error[2]))
+
+
+def plan_at(model, stance: Stance):
+    """The planner's best grasps for the arm at ``stance`` (F3 with its covariance)."""
+    from grasp.planner import plan
+    from hardware.katana.reach import KatanaReach
+
+    return plan(model, table=TABLE_HEIGHT, reach=KatanaReach.at_stance(stance))
+
+
+def bench_correct(
+    levels: Sequence[float] = (0.01, 0.03, 0.05),
+    trials: int = 20,
+    views: int = 4,
+    obj: str = "box",
+    depth_noise: float = 0.0003,
+    seed: int = 0,
+) -> list[dict]:
+    from perception.geometry import CameraIntrinsics
+    from sim_stubs.scene import Scene, SceneConfig
+
+    mesh, model = _scene_objects(obj)
+    home = home_stance()
+    nominal = Stance(
+        home.eta, home.base_from_arm, predictor()(np.zeros(3), home.eta), MODEL_COVARIANCE
+    )
+    planned = plan_at(model, nominal)
+    if not planned.grasps:
+        raise RuntimeError(f"no grasp at the nominal stance: {planned.reason}")
+    grasp = planned.grasps[0]
+    rng = np.random.default_rng(seed)
+    rows = []
+    with Scene(SceneConfig(mesh, textured=False), CameraIntrinsics.default(320, 240)) as scene:
+        for level in levels:
+            out = []
+            for _ in range(trials):
+                direction = rng.uniform(-math.pi, math.pi)
+                yaw = math.radians(level * 100.0) * rng.choice([-1.0, 1.0])
+                error = np.array([level * math.cos(direction), level * math.sin(direction), yaw])
+                out.append(
+                    correction_trial(
+                        scene,
+                        model,
+                        grasp.pose,
+                        grasp.f3 or 0.0,
+                        nominal,
+                        error,
+                        views,
+                        depth_noise,
+                        rng,
+                    )
+                )
+            rows.append(_summary(level, out))
+    return rows
+
+
+def _summary(level: float, out: list[Trial]) -> dict:
+    used = [t for t in out if t.refused is None]
+    good = [t for t in used if t.after_m <= 0.005 and t.after_rad <= math.radians(2.0)]
+    med = lambda v: float(np.median(v)) if v else math.nan
+    return {
+        "base_error_m": level,
+        "base_error_deg": level * 100.0,
+        "trials": len(out),
+        "refused": len(out) - len(used),
+        "before_mm": med([t.before_m * 1000 for t in out]),
+        "before_deg": med([math.degrees(t.before_rad) for t in out]),
+        "after_mm": med([t.after_m * 1000 for t in used]),
+        "after_max_mm": max((t.after_m * 1000 for t in used), default=math.nan),
+        "after_deg": med([math.degrees(t.after_rad) for t in used]),
+        "within_5mm_2deg": len(good) / len(out),
+        "feasible_without_replan": sum(not t.replan for t in used) / len(out),
+        "register_s": med([t.seconds_register for t in out]),
+        "recheck_s": med([t.seconds_recheck for t in used]),
+    }
+
+
+def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0) -> dict:
+    from grasp.planner import plan
+    from grasp.stance import TableTop, pool_from_grasps, prepare_stances
+    from hardware.katana.reach import KatanaStanceReach
+
+    _, model = _scene_objects(obj)
+    t0 = time.perf_counter()
+    pool = plan(model, table=TABLE_HEIGHT, top=200)
+    t1 = time.perf_counter()
+    table = TableTop((0.0, 0.0), (0.8, 0.8), 0.0, TABLE_HEIGHT)
+    search = prepare_stances(
+        *pool_from_grasps(pool.grasps),
+        table,
+        OBJECT_AT,
+        KatanaStanceReach(),
+        model_covariance=MODEL_COVARIANCE,
+    )
+    t2 = time.perf_counter()
+    predict = predictor()
+    rng = np.random.default_rng(seed)
+    choices = []
+    t3 = time.perf_counter()
+    for _ in range(starts):
+        angle = rng.uniform(-math.pi, math.pi)
+        r = rng.uniform(1.0, 3.0)
+        start = np.array([r * math.cos(angle), r * math.sin(angle), rng.uniform(-math.pi, math.pi)])
+        choice = search.choose(start, predict)
+        choices.append({"start": start.tolist(), **choice.to_json()})
+    t4 = time.perf_counter()
+    return {
+        "object": obj,
+        "pool_grasps": len(pool.grasps),
+        "stop_poses": len(search.etas),
+        "reachable_stop_poses": int(search.usable.any(axis=1).sum()),
+        "pool_s": t1 - t0,
+        "prepare_s": t2 - t1,
+        "choose_10_starts_s": t4 - t3,
+        "per_start_s": (t4 - t3) / starts,
+        "found": sum(c["best"] is not None for c in choices),
+        "choices": choices,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m hardware.katana.f3_bench", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("what", choices=("stance", "correct"))
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--trials", type=int, default=20, help="trials per base error")
+    parser.add_argument("--views", type=int, default=4, help="wrist views (2–6)")
+    parser.add_argument("--object", default="box")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if not 2 <= args.views <= 6 or args.trials < 1:
+        print("error: --views must be 2–6 and --trials ≥ 1", file=sys.stderr)
+        return 2
+    if args.what == "stance":
+        out = bench_stance(obj=args.object, seed=args.seed)
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(
+                f"{out['object']}: {out['pool_grasps']} pool grasps, {out['stop_poses']} stop "
+                f"poses ({out['reachable_stop_poses']} reachable); pool {out['pool_s']:.3f} s, "
+                f"prepare {out['prepare_s']:.3f} s, 10 starts {out['choose_10_starts_s']:.3f} s"
+                f" ({out['found']} found)"
+            )
+            for c in out["choices"]:
+                b = c["best"]
+                where = (
+                    "none"
+                    if b is None
+                    else (
+                        f"η = ({b['eta'][0]:.2f}, {b['eta'][1]:.2f}, {math.degrees(b['eta'][2]):.0f}°)"
+                        f" F = {b['F']:.2f} F3 = {b['F3']:.2f} σ = "
+                        + "/".join(
+                            f"{math.sqrt(b['covariance'][i][i]) * (1000 if i < 2 else 180 / math.pi):.1f}"
+                            for i in range(3)
+                        )
+                        + f" (mm/mm/°), {len(c['runner_ups'])} runner-ups"
+                    )
+                )
+                print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): {where}")
+        return 0
+    rows = bench_correct(trials=args.trials, views=args.views, obj=args.object, seed=args.seed)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(
+        "| base error | trials | hand error before | after (median / max) | within 5 mm & 2° "
+        "| feasible w/o re-plan | refused | register s | re-check s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['base_error_m'] * 100:.0f} cm / {r['base_error_deg']:.0f}° | {r['trials']} | "
+            f"{r['before_mm']:.1f} mm, {r['before_deg']:.1f}° | {r['after_mm']:.2f} / "
+            f"{r['after_max_mm']:.2f} mm, {r['after_deg']:.2f}° | {r['within_5mm_2deg']:.0%} | "
+            f"{r['feasible_without_replan']:.0%} | {r['refused']} | {r['register_s']:.3f} | "
+            f"{r['recheck_s']:.3f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
