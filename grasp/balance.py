@@ -9,6 +9,13 @@ axis, so m(u) − m(v) = Σ τ and m(u) + m(v) = Σ |τ|:
     M = K · |Σ τ| / Σ |τ|;  F2 = 1 if M ≤ M0, exp(M) if M > M0, ∞ if one side is empty.
 
 An axis within the tolerance of gravity feels (almost) no torque: M = 0, F2 = 1.
+
+**[ext]** The contact P1 stands for a voxel: the true axis may lie anywhere within half a
+voxel of it. Shifting the axis by s along the lever direction changes every τ_i by
+−s·‖ĝ × x‖, so the net torque is taken at the best such axis:
+|Σ τ| → max(0, |Σ τ| − N·(v/2)·‖ĝ × x‖) for the N solid voxels (docs/method.md). This is
+what lets the centred grasp of a box whose middle falls between two voxel columns score
+F2 = 1.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ def gravity_balance(
         total[sl] = np.abs(tau).sum(axis=0)
         positive[sl] = np.clip(tau, 0.0, None).sum(axis=0)
     negative = total - positive
+    slack = len(solid) * 0.5 * config.voxel_size * np.linalg.norm(lever, axis=1)
+    net = np.maximum(0.0, np.abs(net) - slack)
     tiny = 1e-12 * np.maximum(total, 1e-300)
     one_sided = (positive <= tiny) | (negative <= tiny)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
-from grasp.contact import ContactResult, PairTable, Reject, evaluate_contacts, pair_table
+from grasp.contact import PairTable, Reject, evaluate_contacts, pair_table
 from grasp.frames import reference_axes
 from grasp.reach import ApproachPlane, plane_angles
 
@@ -57,19 +57,83 @@ class Candidates(_Columns):
     width: Array
     contacts: NDArray[np.int64]
     reject: NDArray[np.int8]
+    near: Array
+    """d1 (m, ≤ 0): finger 1's pad face along x from P1."""
+    offset: Array
+    """The pad centres' place along the approach z from P1's line (m)."""
 
 
 def footprint_radius(config: PlannerConfig) -> float:
     return math.hypot(0.5 * config.hand.pad_width, 0.5 * config.hand.pad_length)
 
 
+@dataclass(frozen=True, eq=False)
+class Support:
+    """The table a candidate's hand must stay above: heights (m) of the surface voxels
+    above the plane z = ``table`` of the cloud frame (up = +z); None: no table."""
+
+    table: float | None
+    heights: Array | None
+
+    def shift_bound(self, p1: NDArray[np.int64], x: Array, config: PlannerConfig) -> Array:
+        """Per frame, how far its pad centre may need to move along z (m): 0 for a contact
+        so high above the table that no finger can reach down to it."""
+        if self.table is None:
+            return np.zeros(len(p1))
+        hand = config.hand
+        reach = (np.abs(x[:, 2]) * (hand.max_opening + hand.finger_thickness)
+                 + math.hypot(0.5 * hand.pad_width, 0.5 * hand.pad_length)
+                 + config.table_clearance)
+        return np.where(self.heights[p1] < reach, shift_cap(config), 0.0)
+
+    def offsets(self, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array, cos: Array,
+                sin: Array, config: PlannerConfig) -> Array | None:
+        """Pad offsets along z (m) per candidate: (R×G) for cos/sin R×1, (1×G) for 1×G."""
+        if self.table is None:
+            return None
+        zz = cos * z0[:, 2][None, :] + sin * y0[:, 2][None, :]
+        yz = cos * y0[:, 2][None, :] - sin * z0[:, 2][None, :]
+        return pad_offset(self.heights[p1][None, :], x[:, 2][None, :], yz, zz, config)
+
+
+def shift_cap(config: PlannerConfig) -> float:
+    """The farthest the pad centre moves from P1 along the approach (m): P1 stays at least
+    δ inside the pad's edge."""
+    return max(0.0, 0.5 * config.hand.pad_length - config.contact_threshold)
+
+
+def pad_offset(height: Array, xz: Array, yz: Array, zz: Array, config: PlannerConfig) -> Array:
+    """**[ext]** Where the pad centre goes along the approach z from P1 (m) so that the hand
+    clears the table: fingertip grasps of low objects (docs/method.md).
+
+    ``height``: P1 above the table (m); ``xz``, ``yz``, ``zz``: the up-components of the
+    candidate's axes. The hand's lowest point relative to P1, bounded over every width
+    (its x-extent from −opening/2 − t to opening + t about P1), is
+    low = min(xz·(−W/2 − t), xz·(W + t)) − (pad_width/2)|yz| + min(zz·L/2, −zz·(L/2 + D + palm));
+    when P1 + low lies below the table by a deficit and the approach is steep enough
+    (|zz| > 0.2), the hand moves back along its approach by deficit/|zz|, up to
+    :func:`shift_cap`; otherwise (no deficit, or more than the cap) the pad stays centred.
+    """
+    hand = config.hand
+    t, w = hand.finger_thickness, hand.max_opening
+    low = (np.minimum(xz * (-0.5 * w - t), xz * (w + t)) - 0.5 * hand.pad_width * np.abs(yz)
+           + np.minimum(zz * 0.5 * hand.pad_length,
+                        -zz * (0.5 * hand.pad_length + hand.approach_distance + hand.palm_depth)))
+    deficit = config.table_clearance + 1e-4 - (height + low)
+    steep = np.abs(zz) > 0.2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.where(steep & (deficit > 0), deficit / np.where(steep, zz, 1.0), 0.0)
+    return np.where(np.abs(shift) <= shift_cap(config), shift, 0.0)
+
+
 def _rotation_steps(config: PlannerConfig) -> Array:
     return np.arange(config.rotations) * (2 * np.pi / config.rotations)
 
 
-def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig
+def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig, support: Support
                  ) -> tuple[NDArray[np.int8], PairTable]:
-    return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, config)
+    return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, config,
+                      shift=support.shift_bound(frames.p1, frames.x, config))
 
 
 def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
@@ -82,33 +146,43 @@ def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
     return PairTable(start, group, pairs.voxel[keep], pairs.a[keep], pairs.b[keep], pairs.d[keep])
 
 
+_FIELDS = ("f1", "width", "contacts", "reject", "near")
+
+
 def _grid(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
-          config: PlannerConfig) -> Candidates:
-    """Every group × every rotation step. The pad rectangle is symmetric, so the contact
-    term at θ + π equals that at θ: half the rotations are evaluated."""
+          config: PlannerConfig, support: Support) -> Candidates:
+    """Every group × every rotation step. Without a table the pad rectangle is symmetric,
+    so the contact term at θ + π equals that at θ: half the rotations are evaluated."""
     angles = _rotation_steps(config)
     count = len(angles)
-    half = count // 2 if count % 2 == 0 else count
-    res = evaluate_contacts(pairs, normals, frames.x[frame_ids], np.cos(angles[:half])[:, None],
-                            np.sin(angles[:half])[:, None], config)
+    half = count // 2 if (count % 2 == 0 and support.table is None) else count
+    cos, sin = np.cos(angles[:half])[:, None], np.sin(angles[:half])[:, None]
+    p1, x = frames.p1[frame_ids], frames.x[frame_ids]
+    offset = support.offsets(p1, x, frames.z0[frame_ids], frames.y0[frame_ids], cos, sin, config)
+    res = evaluate_contacts(pairs, normals, x, cos, sin, config, offset=offset)
+    values = [getattr(res, f) for f in _FIELDS]
+    if offset is None:
+        offset = np.zeros_like(res.f1)
     if half != count:
-        res = ContactResult(*(np.concatenate([v, v]) for v in
-                              (res.f1, res.width, res.contacts, res.reject)))
+        values = [np.concatenate([v, v]) for v in values]
+        offset = np.concatenate([offset, offset])
+    f1, width, contacts, reject, near = (v.reshape(-1) for v in values)
     return Candidates(np.tile(frame_ids, count), np.repeat(angles, len(frame_ids)),
-                      res.f1.reshape(-1), res.width.reshape(-1), res.contacts.reshape(-1),
-                      res.reject.reshape(-1))
+                      f1, width, contacts, reject, near, offset.reshape(-1))
 
 
 def _explicit(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
-              group: NDArray[np.int64], angle: Array, config: PlannerConfig) -> Candidates:
+              group: NDArray[np.int64], angle: Array, config: PlannerConfig,
+              support: Support) -> Candidates:
     """Given (group, θ) candidates: each group's rows once per candidate."""
     return _explicit_with_farthest(pairs, normals, frames, frame_ids, group, angle, config,
-                                   False)[0]
+                                   support, False)[0]
 
 
 def _explicit_with_farthest(
     pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
-    group: NDArray[np.int64], angle: Array, config: PlannerConfig, want_farthest: bool,
+    group: NDArray[np.int64], angle: Array, config: PlannerConfig, support: Support,
+    want_farthest: bool,
 ) -> tuple[Candidates, NDArray[np.int64] | None]:
     sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
     counts = sizes[group]
@@ -118,21 +192,26 @@ def _explicit_with_farthest(
     table = PairTable(first, cand_of_row, pairs.voxel[rows], pairs.a[rows], pairs.b[rows],
                       pairs.d[rows])
     row_angle = angle[cand_of_row]
-    res = evaluate_contacts(table, normals, frames.x[frame_ids[group]],
+    ids = frame_ids[group]
+    offset = support.offsets(frames.p1[ids], frames.x[ids], frames.z0[ids], frames.y0[ids],
+                             np.cos(angle)[None, :], np.sin(angle)[None, :], config)
+    res = evaluate_contacts(table, normals, frames.x[ids],
                             np.cos(row_angle)[None, :], np.sin(row_angle)[None, :], config,
-                            want_farthest)
-    cand = Candidates(frame_ids[group], angle, res.f1[0], res.width[0], res.contacts[0],
-                      res.reject[0])
+                            want_farthest, offset=offset)
+    offset = np.zeros(len(group)) if offset is None else offset[0]
+    cand = Candidates(ids, angle, res.f1[0], res.width[0], res.contacts[0], res.reject[0],
+                      res.near[0], offset)
     return cand, (res.farthest[0] if res.farthest is not None else None)
 
 
 def _in_plane(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
-              frame_ids: NDArray[np.int64], plane: ApproachPlane, config: PlannerConfig
-              ) -> Candidates:
+              frame_ids: NDArray[np.int64], plane: ApproachPlane, config: PlannerConfig,
+              support: Support) -> Candidates:
     """The two rotations per frame whose approach lies in V through the grasp origin.
 
-    V depends on the origin, which depends on the width found at that rotation: iterate
-    (rotation from the origin, width from the rotation) until the widths settle.
+    V depends on the origin, which depends on the pads' place found at that rotation:
+    iterate (rotation from the origin, pads from the rotation) until they settle. (The
+    pads' offset along z moves the origin within V, so it does not change V.)
     """
     n = len(frame_ids)
     group = np.repeat(np.arange(n), 2)
@@ -140,47 +219,58 @@ def _in_plane(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
     ids = frame_ids[group]
     p1, x = centres[frames.p1[ids]], frames.x[ids]
     count = len(group)
-    angle, width = np.zeros(count), np.zeros(count)
-    f1, contacts = np.full(count, np.inf), np.zeros(count, dtype=np.int64)
+    angle, mid = np.zeros(count), np.zeros(count)
+    out = {f: np.zeros(count) for f in ("f1", "width", "near", "offset")}
+    contacts = np.zeros(count, dtype=np.int64)
     reject = np.zeros(count, dtype=np.int8)
     todo = np.arange(count)
     for _ in range(4):
-        normal, _ = plane.normals(p1[todo] + 0.5 * width[todo, None] * x[todo])
+        normal, _ = plane.normals(p1[todo] + mid[todo, None] * x[todo])
         angles, _ = plane_angles(x[todo], frames.z0[ids[todo]], frames.y0[ids[todo]], normal)
         angle[todo] = angles[np.arange(todo.size), side[todo]]
-        cand = _explicit(pairs, normals, frames, frame_ids, group[todo], angle[todo], config)
-        found = np.nan_to_num(cand.width, nan=0.0)
-        settled = found == width[todo]
-        f1[todo], contacts[todo], reject[todo] = cand.f1, cand.contacts, cand.reject
-        width[todo] = found
+        cand = _explicit(pairs, normals, frames, frame_ids, group[todo], angle[todo], config,
+                         support)
+        found = np.nan_to_num(cand.near + 0.5 * cand.width, nan=0.0)
+        settled = np.abs(found - mid[todo]) <= 1e-12
+        for f in out:
+            out[f][todo] = getattr(cand, f)
+        contacts[todo], reject[todo] = cand.contacts, cand.reject
+        mid[todo] = found
         todo = todo[~settled]
         if todo.size == 0:
             break
-    reject[todo] = Reject.UNREACHABLE  # the width kept changing with the plane: no exact pose
+    reject[todo] = Reject.UNREACHABLE  # the pads kept moving with the plane: no exact pose
     good = reject == Reject.NONE
-    return Candidates(ids, angle, np.where(good, f1, np.inf), np.where(good, width, np.nan),
-                      contacts, reject)
+    return Candidates(ids, angle, np.where(good, out["f1"], np.inf),
+                      np.where(good, out["width"], np.nan), contacts, reject,
+                      np.where(good, out["near"], np.nan), out["offset"])
 
 
 def make_candidates(centres: Array, normals: Array, gravity: Array, plane: ApproachPlane | None,
-                    config: PlannerConfig) -> tuple[Frames, Candidates]:
-    """All candidates with F1; rejected ones keep their reason (see :class:`Reject`)."""
+                    config: PlannerConfig, table: float | None = None
+                    ) -> tuple[Frames, Candidates]:
+    """All candidates with F1; rejected ones keep their reason (see :class:`Reject`).
+
+    ``table``: the support plane z = table (m, cloud frame), for the pads' offsets along
+    the approach (fingertip grasps, :func:`pad_offset`); None: pads centred on P1.
+    """
+    support = Support(table, None if table is None else centres[:, 2] - table)
     x = -normals
     z0, y0 = reference_axes(x, gravity)
     frames = Frames(np.arange(len(centres)), x, z0, y0)
-    code, sub = _frame_pairs(centres, frames, config)
+    code, sub = _frame_pairs(centres, frames, config, support)
     live = np.flatnonzero(code == Reject.NONE)
     dead = np.flatnonzero(code != Reject.NONE)
     per_frame = config.rotations if plane is None else 2
-    out = Candidates(np.repeat(dead, per_frame), np.tile(np.arange(per_frame, dtype=float),
-                                                         dead.size),
-                     np.full(dead.size * per_frame, np.inf), np.full(dead.size * per_frame, np.nan),
-                     np.zeros(dead.size * per_frame, dtype=np.int64),
-                     np.repeat(code[dead], per_frame))
+    k = dead.size * per_frame
+    out = Candidates(np.repeat(dead, per_frame),
+                     np.tile(np.arange(per_frame, dtype=float), dead.size),
+                     np.full(k, np.inf), np.full(k, np.nan), np.zeros(k, dtype=np.int64),
+                     np.repeat(code[dead], per_frame), np.full(k, np.nan), np.zeros(k))
     if live.size == 0:
         return frames, out
     if plane is None:
-        return frames, out.join(_grid(sub, normals, frames, live, config))
+        return frames, out.join(_grid(sub, normals, frames, live, config, support))
 
     n_v, defined = plane.normals(centres[live])
     cos_snap = math.cos(config.arm_axis_snap)
@@ -190,10 +280,10 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     if fixed.any():
         kept = np.flatnonzero(fixed)
         out = out.join(_in_plane(_subtable(sub, kept), centres, normals, frames, live[kept],
-                                 plane, config))
+                                 plane, config, support))
     if snap.any():
         extra, cand = _snapped(centres, normals, gravity, plane, frames.p1[live[snap]],
-                               np.sign(along[snap] + (along[snap] == 0)), config)
+                               np.sign(along[snap] + (along[snap] == 0)), config, support)
         cand = replace(cand, frame=cand.frame + len(frames))
         frames = frames.join(extra)
         out = out.join(cand)
@@ -206,7 +296,7 @@ def _horizontal(v: Array, up: Array) -> Array:
 
 
 def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlane,
-             p1: NDArray[np.int64], sign: Array, config: PlannerConfig
+             p1: NDArray[np.int64], sign: Array, config: PlannerConfig, support: Support
              ) -> tuple[Frames, Candidates]:
     """Candidates for contact voxels whose closing axis is almost normal to V.
 
@@ -219,7 +309,8 @@ def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlan
     w = A cos λ(w) + B sin λ(w) has the closed form
     w = A / √((1 + B/2r)² + (A/2r)²); an evaluation at that x confirms w (to 0.1 nm) or,
     when finger 2 now stops at another voxel, gives the next step. A candidate that has not
-    settled after a few steps is dropped as unreachable.
+    settled after a few steps is dropped as unreachable. (Here w stands for twice the
+    origin's distance from P1, d1 + d2, with finger 1's stop d1 of the last evaluation.)
     """
     up = -plane.direction / np.linalg.norm(plane.direction)
     steps = _rotation_steps(config)
@@ -240,25 +331,28 @@ def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlan
         x = np.cos(lean)[:, None] * side[which] + np.sin(lean)[:, None] * toward[which]
         z0, y0 = reference_axes(x, gravity)
         frames = Frames(voxel[which], x, z0, y0)
-        code, pairs = _frame_pairs(centres, frames, config)
+        code, pairs = _frame_pairs(centres, frames, config, support)
         live = np.flatnonzero(code == Reject.NONE)
         found, far = _explicit_with_farthest(pairs, normals, frames, live, np.arange(live.size),
-                                             theta[which][live], config, True)
+                                             theta[which][live], config, support, True)
         n = len(which)
-        f1, width = np.full(n, np.inf), np.full(n, np.nan)
+        f1, width, near = np.full(n, np.inf), np.full(n, np.nan), np.full(n, np.nan)
         contacts, reject = np.zeros(n, dtype=np.int64), code.copy()
-        farthest = np.full(n, -1, dtype=np.int64)
+        farthest, offset = np.full(n, -1, dtype=np.int64), np.zeros(n)
         f1[live], width[live], contacts[live] = found.f1, found.width, found.contacts
         reject[live], farthest[live] = found.reject, far
-        return x, Candidates(which, theta[which], f1, width, contacts, reject), farthest
+        near[live], offset[live] = found.near, found.offset
+        return x, Candidates(which, theta[which], f1, width, contacts, reject, near,
+                             offset), farthest
 
     count = len(voxel)
     everyone = np.arange(count)
     x_final = side.copy()
     _, cand, farthest = evaluate(np.zeros(count), everyone)
     f1, width, contacts, reject = cand.f1, cand.width, cand.contacts, cand.reject.copy()
+    near, offset = cand.near, cand.offset
     todo = everyone[reject == Reject.NONE]
-    for _ in range(3):  # one step settles nearly all; the rest flip between voxels
+    for _ in range(6):  # a step or two settles nearly all; the rest flip between voxels
         if todo.size == 0:
             break
         # finger 2 stops at voxel q: w(λ) = q·x(λ) = A cos λ + B sin λ; solve w = w(λ(w))
@@ -266,18 +360,29 @@ def _snapped(centres: Array, normals: Array, gravity: Array, plane: ApproachPlan
         big_a = np.einsum("ij,ij->i", q, side[todo])
         big_b = np.einsum("ij,ij->i", q, toward[todo])
         r = reach[todo]
-        target = big_a / np.sqrt((1 + big_b / (2 * r)) ** 2 + (big_a / (2 * r)) ** 2)
-        lean = np.arcsin(np.clip(-0.5 * target / r, -1.0, 1.0))
+        d1 = near[todo]
+        if not np.any(d1):
+            u = big_a / np.sqrt((1 + big_b / (2 * r)) ** 2 + (big_a / (2 * r)) ** 2)
+        else:  # u = d1 + d2 = d1 + A cos λ + B sin λ with sin λ = −u/2r: a fixed point
+            u = d1 + big_a
+            for _ in range(30):
+                sin = np.clip(-u / (2 * r), -1.0, 1.0)
+                u = d1 + big_a * np.sqrt(1 - sin**2) + big_b * sin
+        target = u - d1
+        lean = np.arcsin(np.clip(-0.5 * u / r, -1.0, 1.0))
         x, cand, far = evaluate(lean, todo)
         x_final[todo] = x
         f1[todo], width[todo], contacts[todo] = cand.f1, cand.width, cand.contacts
         reject[todo], farthest[todo] = cand.reject, far
-        found = np.nan_to_num(cand.width, nan=0.0)
-        settled = (cand.reject != Reject.NONE) | (np.abs(found - target) <= 1e-10)
+        previous = near[todo].copy()
+        near[todo], offset[todo] = cand.near, cand.offset
+        found = np.nan_to_num(cand.near + cand.width, nan=0.0)
+        settled = (cand.reject != Reject.NONE) | (
+            (np.abs(found - target) <= 1e-9) & (np.abs(cand.near - previous) <= 1e-8))
         todo = todo[~settled]
     reject[todo] = Reject.UNREACHABLE  # the farthest voxel kept changing: no exact x
     good = reject == Reject.NONE
     z0, y0 = reference_axes(x_final, gravity)
     return Frames(voxel, x_final, z0, y0), Candidates(
         everyone, theta, np.where(good, f1, np.inf), np.where(good, width, np.nan), contacts,
-        reject)
+        reject, np.where(good, near, np.nan), offset)

@@ -7,7 +7,10 @@ lies in one of these boxes (|y| ≤ pad_width/2 + m for all of them):
 - the closed fingers at the grasp: x ∈ [−w/2 − t − m, −w/2 − δ] and mirrored, |z| ≤ L/2 + m
   (the pad faces are recessed by δ: voxels within δ of a pad are its contacts);
 - the open fingers swept from the pregrasp, ``approach_distance`` back along −z:
-  x ∈ [−W/2 − t − m, −W/2 + m] and mirrored, z ∈ [−L/2 − D − m, L/2 + m];
+  x ∈ [−W'/2 − t − m, −W'/2 + m'] and mirrored, z ∈ [−L/2 − D − m, L/2 + m], where
+  W' = max(W, w + 1 mm) and the inner margin m' = min(m, (W' − w)/2 − 0.5 mm): **[ext]**
+  the margin never reaches in past the voxels that set the width, so an object narrower
+  than the opening is not rejected for voxel quantisation (docs/method.md);
 - the palm swept likewise: |x| ≤ palm_width/2 + m, z ∈ [−L/2 − depth − D − m, −L/2 + m].
 
 Closing from W to w happens inside the pad rectangle, which F1 already keeps clear. No
@@ -22,6 +25,8 @@ from numpy.typing import NDArray
 from grasp.config import PlannerConfig
 
 Array = NDArray[np.float64]
+_FIT = 0.0005
+"""Clearance (m) between the open pads and the voxel centres that set the grasp's width."""
 
 
 def below_table(
@@ -85,10 +90,14 @@ def hand_collides(
         ax, z = np.abs(local[:, 0]), local[:, 2]
         slab = (np.abs(local[:, 1]) <= y_lim) & (z <= z_lim)
         gap = ax - 0.5 * width[sl, None]  # distance outside a closed pad face
-        opened = ax - half_open[sl, None]  # distance outside an open pad face
+        # the open pads' faces, never inside the voxels that set the width: a margin that
+        # reaches in past those would reject objects the open hand fits around
+        face = np.maximum(half_open[sl], 0.5 * width[sl] + _FIT)
+        inner = np.minimum(m, face - 0.5 * width[sl] - _FIT)[:, None]
+        opened = ax - face[:, None]  # distance outside an open pad face
         inside = (
             ((gap >= recess) & (gap <= t + m) & (z >= -z_lim))  # closed fingers
-            | ((opened >= -m) & (opened <= t + m) & (z >= sweep_z))  # open fingers, swept
+            | ((opened >= -inner) & (opened <= t + m) & (z >= sweep_z))  # open fingers
             | ((ax <= palm_x) & (z <= -hl + m) & (z >= palm_z))  # palm, swept
         )
         hit[sl] |= (slab & inside).any(axis=1)

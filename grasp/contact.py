@@ -52,9 +52,29 @@ class PairTable:
     d: Array  # offset along x (depth between the pads)
 
 
+def finger1_tolerance(x: Array, config: PlannerConfig) -> Array:
+    """How far (m) a footprint voxel may lie behind P1 before finger 1 "collides" with it.
+
+    **[ext]** A flat face at an angle to the lattice becomes a staircase of voxel centres:
+    they lie up to v·(‖x‖₁ − 1) apart along the face's normal x (0 for a face along the
+    lattice, 0.73 v diagonally). δ plus that staircase is the tolerance (docs/method.md).
+    """
+    return config.contact_threshold + config.voxel_size * (np.abs(x).sum(axis=1) - 1.0)
+
+
+def pad_reach(config: PlannerConfig, shift: Array | float = 0.0) -> tuple[Array, Array]:
+    """(r², inner r²): the in-plane radii about P1 of the pad rectangle's circumscribed and
+    inscribed circles when the pad centre may be ``shift`` (m) away from P1 along z."""
+    hand = config.hand
+    shift = np.asarray(shift, dtype=float)
+    r2 = (0.5 * hand.pad_width) ** 2 + (0.5 * hand.pad_length + shift) ** 2 + _EPS
+    inner = np.maximum(0.0, np.minimum(0.5 * hand.pad_width, 0.5 * hand.pad_length - shift))
+    return r2, inner**2
+
+
 def pair_table(
     centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array,
-    config: PlannerConfig, chunk_elements: int = 1 << 21,
+    config: PlannerConfig, chunk_elements: int = 1 << 21, shift: Array | None = None,
 ) -> tuple[NDArray[np.int8], PairTable]:
     """Per P1, the rejection that holds at every rotation, and the pair rows of the others.
 
@@ -63,9 +83,10 @@ def pair_table(
     within the *inscribed* circle is in the footprint whatever the rotation: one behind
     finger 1 or beyond the opening rules its P1 out at once, before any row is kept.
     """
-    hand, delta = config.hand, config.contact_threshold
-    r2 = (0.5 * hand.pad_width) ** 2 + (0.5 * hand.pad_length) ** 2 + _EPS
-    inner2 = min(hand.pad_width, hand.pad_length) ** 2 / 4
+    hand = config.hand
+    r2_all, inner2_all = pad_reach(config, np.zeros(len(p1)) if shift is None else shift)
+    tau_all = finger1_tolerance(x, config)
+    too_wide = hand.max_opening + width_tolerance(config) + 1e-9
     code = np.zeros(len(p1), dtype=np.int8)
     rows: list[tuple[NDArray, ...]] = []
     n = len(centres)
@@ -83,12 +104,12 @@ def pair_table(
         d = x[sl] @ centres_t
         d -= np.einsum("pk,pk->p", own, x[sl])[:, None]
         rho2 = a * a + b * b
-        inner = rho2 <= inner2
+        inner = rho2 <= inner2_all[sl, None]
         chunk = code[sl]
-        chunk[(inner & (d > hand.max_opening + 1e-9)).any(axis=1)] = Reject.TOO_WIDE
-        chunk[(inner & (d < -delta)).any(axis=1)] = Reject.FINGER1_COLLIDES
+        chunk[(inner & (d > too_wide)).any(axis=1)] = Reject.TOO_WIDE
+        chunk[(inner & (d < -tau_all[sl, None])).any(axis=1)] = Reject.FINGER1_COLLIDES
         live = np.flatnonzero(chunk == Reject.NONE)
-        flat = np.flatnonzero(rho2[live] <= r2)
+        flat = np.flatnonzero(rho2[live] <= r2_all[sl][live, None])
         g, v = live[flat // n], flat % n
         rows.append((np.searchsorted(live, g) + kept, v, a[g, v], b[g, v], d[g, v]))
         kept += live.size
@@ -100,10 +121,20 @@ def pair_table(
     return code, PairTable(start, group, voxel, a, b, d)
 
 
-def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig
-              ) -> NDArray[np.bool_]:
+def width_tolerance(config: PlannerConfig) -> float:
+    """**[ext]** How much wider than the opening the voxel centres may measure (m): a
+    surface lies within half a voxel of its voxels' centres on either side, so centres up to
+    one voxel apart beyond the opening may still bound an object the hand opens around
+    (docs/method.md)."""
+    return config.voxel_size
+
+
+def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig,
+              offset: Array | None = None) -> NDArray[np.bool_]:
     """Which rows lie inside the pad rectangle at each rotation (R×E or 1×E).
 
+    ``offset`` (R×E or 1×E, m): where the pad centre lies along the approach z from P1
+    (docs/method.md: fingertip grasps); None = on P1, as in the paper.
     In float32, in place: this is the planner's largest array, and 0.1 µm is plenty.
     """
     a32, b32 = a.astype(np.float32)[None, :], b.astype(np.float32)[None, :]
@@ -112,6 +143,8 @@ def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig
     y -= a32 * s32
     z = a32 * c32
     z += b32 * s32
+    if offset is not None:
+        z -= offset.astype(np.float32)
     np.abs(y, out=y)
     np.abs(z, out=z)
     tol = 1e-7
@@ -128,6 +161,8 @@ class ContactResult:
     reject: NDArray[np.int8]
     farthest: NDArray[np.int64] | None = None
     """Per candidate, a surface voxel at depth d2 (finger 2's stop), when asked for."""
+    near: Array | None = None
+    """d1 (m, ≤ 0): where finger 1's pad face stops, along x from P1."""
 
 
 def evaluate_contacts(
@@ -138,58 +173,50 @@ def evaluate_contacts(
     sin: Array,
     config: PlannerConfig,
     want_farthest: bool = False,
+    offset: Array | None = None,
 ) -> ContactResult:
     """F1 for every rotation (rows of ``cos``/``sin``) of every group.
 
     ``cos``/``sin`` are R×1 (the same angles for every group) or 1×E (one angle per row,
     shared within a group: one candidate per group). ``x`` holds each group's closing axis.
+    ``offset``: the pad centre's place along z per candidate (R×G, or 1×G for one
+    candidate per group), None for 0.
+
+    **[ext]** Both fingers close until they touch (docs/method.md): finger 1 stops at
+    d1 = min d over the footprint (P1 itself at d = 0, so d1 ≤ 0), finger 2 at d2 = max d;
+    the width is d2 − d1. Finger 1 "collides" when d1 lies more than the staircase
+    tolerance (:func:`finger1_tolerance`) behind P1. Contacts: the footprint voxels within
+    δ of either finger.
     """
     hand, delta = config.hand, config.contact_threshold
     d = pairs.d[None, :]
-    foot = footprint(pairs.a, pairs.b, cos, sin, config)
     start, group = pairs.group_start, pairs.group
+    row_offset = None if offset is None else offset[:, group]
+    foot = footprint(pairs.a, pairs.b, cos, sin, config, row_offset)
     rotations, groups = foot.shape[0], len(start)
-    cells = rotations * groups
 
-    def per_candidate(r: NDArray[np.int64], e: NDArray[np.int64], rows: NDArray[np.int64],
-                      weights: Array | None = None) -> Array:
-        """Sum over the (rotation r, row rows[e]) hits of each candidate (rotation, group)."""
-        return np.bincount(r * groups + group[rows[e]], weights, cells).reshape(rotations, groups)
-
-    # Rows are split once by depth: finger 1 may only touch rows near d = 0 (its contacts)
-    # or behind it (a collision); finger 2's contacts lie beyond d = δ.
-    d_row = pairs.d
-    behind_rows = np.flatnonzero(d_row < -delta)
-    near_rows = np.flatnonzero(np.abs(d_row) <= delta)
-    far_rows = np.flatnonzero(d_row > delta)
-    r, e = np.nonzero(foot[:, behind_rows])
-    behind = per_candidate(r, e, behind_rows) > 0
+    d1 = np.minimum.reduceat(np.where(foot, d, np.inf), start, axis=1)
     d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
-    r, e = np.nonzero(foot[:, near_rows])
-    near1 = per_candidate(r, e, near_rows)  # every candidate has P1 itself here
-    hit = foot[:, far_rows] & (d_row[far_rows] >= d2[:, group[far_rows]] - delta)
-    r, e = np.nonzero(hit)
-    # Hits come rotation by rotation, rows in group order: each candidate's are contiguous,
-    # so one reduceat gives finger 2's contact count and normal sum per candidate.
-    cell = r * groups + group[far_rows[e]]
-    far = np.zeros(cells)
-    sums = np.zeros((cells, 3))
-    if cell.size:
-        first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
-        owner = cell[first]
-        far[owner] = np.diff(np.r_[first, cell.size])
-        sums[owner] = np.add.reduceat(normals[pairs.voxel[far_rows]][e], first, axis=0)
-    far = far.reshape(rotations, groups)
+    near = foot & (d <= d1[:, group] + delta)
+    far = foot & (d >= d2[:, group] - delta)
+    far &= ~near
+    count1 = np.add.reduceat(near, start, axis=1)
+    count2 = np.add.reduceat(far, start, axis=1)
+    r, e = np.nonzero(far)
+    sums = np.zeros((rotations * groups, 3))
+    if r.size:
+        np.add.at(sums, r * groups + group[e], normals[pairs.voxel[e]])
     sums = sums.reshape(rotations, groups, 3)
-    contacts = np.rint(near1 + far).astype(np.int64)
+    contacts = (count1 + count2).astype(np.int64)
     length = np.linalg.norm(sums, axis=-1)
     facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
+    width = d2 - d1
 
     reject = np.zeros(d2.shape, dtype=np.int8)
     reject[~facing] = Reject.NOT_OPPOSED
-    reject[d2 > hand.max_opening + _EPS] = Reject.TOO_WIDE
-    reject[d2 <= 2 * delta] = Reject.NO_FAR_SIDE
-    reject[behind] = Reject.FINGER1_COLLIDES
+    reject[width > hand.max_opening + width_tolerance(config) + _EPS] = Reject.TOO_WIDE
+    reject[(width <= 2 * delta) | (count2 == 0)] = Reject.NO_FAR_SIDE
+    reject[d1 < -finger1_tolerance(x, config)[None, :] - _EPS] = Reject.FINGER1_COLLIDES
 
     s0 = config.s0
     ok = reject == Reject.NONE
@@ -200,7 +227,8 @@ def evaluate_contacts(
     if want_farthest:
         r, e = np.nonzero(foot & (d >= d2[:, group]))
         cell, first = np.unique(r * groups + group[e], return_index=True)
-        farthest = np.full(cells, -1, dtype=np.int64)
+        farthest = np.full(rotations * groups, -1, dtype=np.int64)
         farthest[cell] = pairs.voxel[e[first]]
         farthest = farthest.reshape(rotations, groups)
-    return ContactResult(f1, np.where(ok, d2, np.nan), contacts, reject, farthest)
+    return ContactResult(f1, np.where(ok, width, np.nan), contacts, reject, farthest,
+                         np.where(ok, d1, np.nan))

@@ -35,16 +35,26 @@ def reference_axes(x: Array, gravity: Array) -> tuple[Array, Array]:
 
 
 def grasp_poses(
-    p1: Array, x: Array, z0: Array, y0: Array, angle: Array, width: Array
+    p1: Array, x: Array, z0: Array, y0: Array, angle: Array, width: Array,
+    near: Array | None = None, offset: Array | None = None,
 ) -> NDArray[np.float64]:
-    """4×4 grasp poses (METHOD.md §5): origin P1 + width/2 · x, columns x, y, z, origin."""
+    """4×4 grasp poses (METHOD.md §5): columns x, y, z, origin midway between the pads.
+
+    Finger 1's pad face lies at ``near`` (≤ 0, m; default 0) along x from P1 and finger 2's
+    ``width`` beyond it; the pad centres lie ``offset`` (m; default 0) along z from P1's
+    line: origin = P1 + (near + width/2)·x + offset·z (docs/method.md).
+    """
     c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
     z = c * z0 + s * y0
     y = c * y0 - s * z0
+    mid = 0.5 * width if near is None else near + 0.5 * width
+    origin = p1 + mid[:, None] * x
+    if offset is not None:
+        origin = origin + offset[:, None] * z
     poses = np.zeros((len(p1), 4, 4))
     poses[:, :3, 0] = x
     poses[:, :3, 1] = y
     poses[:, :3, 2] = z
-    poses[:, :3, 3] = p1 + 0.5 * width[:, None] * x
+    poses[:, :3, 3] = origin
     poses[:, 3, 3] = 1.0
     return poses

@@ -164,7 +164,7 @@ def plan(
                           reason=_reason({}, 0, config),
                           timing={"total_s": time.perf_counter() - t_start, **model.timing})
     plane = reach.constraint if reach is not None else None
-    frames, cand = make_candidates(centres, model.surface_normals, g, plane, config)
+    frames, cand = make_candidates(centres, model.surface_normals, g, plane, config, table)
     t_f1 = time.perf_counter()
 
     reject = cand.reject.copy()
@@ -241,7 +241,8 @@ class _PoseMaker:
         f = self.cand.frame[idx]
         fr = self.frames
         return grasp_poses(self.centres[fr.p1[f]], fr.x[f], fr.z0[f], fr.y0[f],
-                           self.cand.angle[idx], self.cand.width[idx])
+                           self.cand.angle[idx], self.cand.width[idx], self.cand.near[idx],
+                           self.cand.offset[idx])
 
 
 def _best_first(

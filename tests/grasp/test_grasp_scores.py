@@ -28,11 +28,14 @@ def test_moment_is_zero_at_the_centre_and_grows_off_centre():
     p1 = np.column_stack([np.full(6, -0.015), offsets, np.full(6, 0.03)])
     x = np.tile([1.0, 0.0, 0.0], (6, 1))
     moment, f2 = gravity_balance(p1, x, solid, DOWN, CONFIG)
-    assert moment[0] == pytest.approx(0.0, abs=1e-12)
-    assert np.all(np.diff(moment) > 0)
-    # uniform bar of length L: M = K · e · L / ((L/2)² + e²)
+    # within half a voxel of the centre the axis may pass through the centre of mass
+    assert moment[:2] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(np.diff(moment[1:]) > 0)
+    # uniform bar of length L, axis e off centre, at best v/2 nearer:
+    # M = K · max(0, e − v/2) · L / ((L/2)² + e²)
     e, half = offsets, 0.060
-    assert moment == pytest.approx(10 * e * 2 * half / (half**2 + e**2), rel=0.02)
+    near = np.maximum(0.0, e - CONFIG.voxel_size / 2)
+    assert moment == pytest.approx(10 * near * 2 * half / (half**2 + e**2), rel=0.02, abs=1e-9)
     assert np.all(f2[moment <= CONFIG.moment_threshold] == 1.0)
     over = moment > CONFIG.moment_threshold
     assert over.any() and np.allclose(f2[over], np.exp(moment[over]))
