@@ -68,6 +68,19 @@ class WorldRenderer:
         self._wrist.update_scene(self._data, camera="wrist")
         return self._wrist.render().copy()
 
+    def wrist_depth(self) -> NDArray[np.float32]:
+        """Depth (m along the optical axis, H×W; ``inf`` where nothing is seen) of the
+        wrist camera at the last :meth:`sync`."""
+        self._wrist.update_scene(self._data, camera="wrist")
+        self._wrist.enable_depth_rendering()
+        try:
+            depth = self._wrist.render().astype(np.float32)
+        finally:
+            self._wrist.disable_depth_rendering()
+        far = self.world.model.vis.map.zfar * self.world.model.stat.extent
+        depth[depth >= 0.99 * far] = np.inf
+        return depth
+
     def picture(self, eye: ArrayLike, target: ArrayLike, size: tuple[int, int] = (800, 600),
                 fovy_deg: float = 45.0) -> NDArray[np.uint8]:
         """The world at the last :meth:`sync` seen from ``eye`` looking at ``target`` (map,

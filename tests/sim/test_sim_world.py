@@ -1,0 +1,133 @@
+"""The world on its own and with the base: it builds and renders headless, the wrist
+camera sits at its calibrated pose on the hand and renders from the arm's true pose, the
+base follows the base emulator's true pose, and the world is deterministic for a seed."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sim_stubs.katana import KatanaFirmware
+from sim_stubs.world.config import TableSpec, WorldConfig
+from sim_stubs.world.coupling import Coupling
+from sim_stubs.world.emulators import make_base
+from sim_stubs.world.physics import World
+from sim_stubs.world.render import WorldRenderer
+
+from .conftest import FAST, SMALL_TEXTURES, run_until, settled
+from .test_sim_arm import ABOVE, DESCENT, DOWN, _table_under
+
+
+def test_the_world_builds_and_renders_headless():
+    world = World(WorldConfig(texture_size=SMALL_TEXTURES))
+    renderer = WorldRenderer(world)
+    try:
+        renderer.sync()
+        image = renderer.wrist_image()
+        k = world.config.intrinsics
+        assert image.shape == (k.height, k.width, 3) and image.dtype == np.uint8
+        assert image.std() > 3.0
+        before = renderer.overview((320, 240))
+        world.teleport(DOWN, (0.3, 0.1, 0.5))
+        renderer.sync()
+        after = renderer.overview((320, 240))
+        assert before.shape == (240, 320, 3)
+        assert np.abs(before.astype(int) - after).mean() > 1.0  # the robot moved
+    finally:
+        renderer.close()
+    position, orientation = world.object_pose()
+    assert position[2] == np.float64(position[2]) and abs(position[2] - 0.40) < 1e-3
+    assert abs(np.linalg.norm(orientation) - 1.0) < 1e-9
+
+
+def test_the_wrist_camera_sees_from_the_hand_at_its_calibrated_pose():
+    config = WorldConfig(table=TableSpec((0.64, 0.0, 0.10), (0.5, 0.8)),
+                         object_pose=(0.8, 0.3, 0.0), texture_size=SMALL_TEXTURES)
+    world = World(config)
+    world.teleport(DOWN, (0.0, 0.0, 0.0))
+    camera = world.camera_pose()
+    np.testing.assert_allclose(camera, world.tool_pose() @ config.tool_from_camera, atol=1e-9)
+    renderer = WorldRenderer(world)
+    try:
+        renderer.sync()
+        depth = renderer.wrist_depth()
+    finally:
+        renderer.close()
+    k = config.intrinsics
+    # the ray through the principal point meets the table top z = 0.10 at this depth
+    axis, centre = camera[:3, 2], camera[:3, 3]
+    expected = (0.10 - centre[2]) / axis[2]
+    assert depth[round(k.cy), round(k.cx)] == np.float32(depth[round(k.cy), round(k.cx)])
+    assert abs(float(depth[round(k.cy), round(k.cx)]) - expected) < 1e-3
+
+
+def test_the_base_follows_the_emulators_true_pose(rig):
+    _, firmware, world, _ = rig()
+    base = make_base(FAST, seed=4, start=(0.2, -0.1, 0.3))
+    try:
+        coupling = Coupling(world, firmware, base)
+        base.set_velocity(0.3, 0.4)  # type: ignore[attr-defined]
+        end = time.monotonic() + 0.4
+        run_until(coupling, lambda: time.monotonic() > end)
+        base.set_velocity(0.0, 0.0)  # type: ignore[attr-defined]
+        run_until(coupling, lambda: base.velocity() == (0.0, 0.0))  # type: ignore[attr-defined]
+        coupling.sync()
+        x, y, theta = base.true_pose()
+        assert np.hypot(x - 0.2, y + 0.1) > 0.1  # it drove
+        np.testing.assert_allclose(world.base_pose(), (x, y, theta), atol=1e-9)
+        frame = world.arm_frame_pose()
+        np.testing.assert_allclose(frame[:2, 3], [x + 0.1 * np.cos(theta), y + 0.1 * np.sin(theta)],
+                                   atol=1e-9)
+        state = world.true_state(0.0)
+        assert state["base"] == {"x": x, "y": y, "theta": theta}
+    finally:
+        base.close()
+
+
+def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The real driver moves the arm over the object, down around it and closes the
+    gripper, on a firmware whose clock the test advances in fixed steps; the world's
+    positions (qpos) and the wrist image at the end."""
+    clock = [0.0]
+    firmware = KatanaFirmware(calibrated=True, clock=lambda: clock[0])
+    from hardware.katana.arm import Katana
+
+    driver = Katana.open(firmware.serve_pty())
+    config = _table_under(DOWN)
+    world = World(WorldConfig(table=config.table, object_pose=config.object_pose, seed=seed,
+                              texture_size=SMALL_TEXTURES))
+    coupling = Coupling(world, firmware)
+    renderer = WorldRenderer(world)
+    try:
+        for command in (lambda: driver.move_joints(ABOVE, wait=False),
+                        lambda: driver.follow_trajectory(np.linspace(0, 4, len(DESCENT)), DESCENT,
+                                                         wait=False),
+                        lambda: driver.gripper(close=True, wait=False)):
+            command()
+            for _ in range(250):
+                clock[0] += 0.02
+                coupling.sync()
+        renderer.sync()
+        return world.data.qpos.copy(), renderer.wrist_image()
+    finally:
+        renderer.close()
+        driver.close()
+        firmware.close()
+
+
+def test_the_world_is_deterministic_for_a_seed():
+    first, image1 = _scripted_grasp(seed=3)
+    second, image2 = _scripted_grasp(seed=3)
+    assert np.array_equal(first, second)
+    assert np.array_equal(image1, image2)
+    _, image3 = _scripted_grasp(seed=4)
+    assert not np.array_equal(image1, image3)  # another seed, other textures
+    placed = [WorldConfig(seed=s).placement() for s in (3, 3, 4)]
+    assert placed[0] == placed[1] != placed[2]
+    assert world_holds(first)
+
+
+def world_holds(qpos: np.ndarray) -> bool:
+    """The scripted grasp ended with the fingers on the 30 mm box (finger slides, m)."""
+    return 0.026 < float(qpos[-2] + qpos[-1]) < 0.031
