@@ -2,7 +2,7 @@
 
     python -m sim_stubs.base --pty | --tcp PORT [--time-scale K] [--seed S]
         [--stall-at T --stall-for D] [--silence-at T [--silence-for D]]
-        [--model p3dx|p3at] [--no-drift]
+        [--corrupt-rate P] [--model p3dx|p3at] [--no-drift]
 
 `--pty` prints the pseudo-terminal's path on the first stdout line; `--tcp PORT` listens
 on 127.0.0.1:PORT and prints `socket://127.0.0.1:PORT`. Runs until killed. Fault times
@@ -54,6 +54,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--stall-for", type=_seconds, metavar="D")
     ap.add_argument("--silence-at", type=_seconds, metavar="T")
     ap.add_argument("--silence-for", type=_seconds, metavar="D", help="default: for good")
+    ap.add_argument(
+        "--corrupt-rate", type=_seconds, default=0.0, metavar="P", help="SIPs with a bad checksum"
+    )
     args = ap.parse_args(argv)
     if (args.stall_at is None) != (args.stall_for is None):
         ap.error("--stall-at and --stall-for go together")
@@ -61,7 +64,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error("--silence-for needs --silence-at")
     if args.tcp is not None and not 0 < args.tcp < 65536:
         ap.error(f"--tcp port {args.tcp} is outside 1..65535")
-    faults = Faults(args.stall_at, args.stall_for or 0.0, args.silence_at, args.silence_for)
+    if args.corrupt_rate > 1:
+        ap.error("--corrupt-rate is a fraction in [0, 1]")
+    faults = Faults(
+        args.stall_at, args.stall_for or 0.0, args.silence_at, args.silence_for, args.corrupt_rate
+    )
     emu = PioneerEmulator(
         MODELS[args.model],
         NO_DRIFT if args.no_drift else DriftModel(),

@@ -35,6 +35,7 @@ class Faults:
     stall_for: float = 0.0
     silence_at: float | None = None
     silence_for: float | None = None
+    corrupt_rate: float = 0.0  # fraction of SIPs sent with a wrong checksum
 
 
 @dataclass
@@ -46,6 +47,7 @@ class EmulatorStats:
     watchdog_trips: int = 0
     sessions: int = 0
     closes: int = 0
+    corrupted: int = 0
 
 
 def _u16(v: float) -> bytes:
@@ -84,6 +86,7 @@ class PioneerEmulator:
         self.stats = EmulatorStats()
         self._lock = threading.RLock()
         self._rng = random.Random(seed)
+        self._fault_rng = random.Random(seed + 1)
         d = self.drift
         self._scale = self._rng.gauss(0.0, d.scale_sigma)
         self._turn_scale = self._rng.gauss(0.0, d.turn_scale_sigma)
@@ -455,7 +458,11 @@ class PioneerEmulator:
             self._next_sip = max(self._next_sip + C.SIP_PERIOD_S, t - C.SIP_PERIOD_S)
             if not self._silent_at(t):
                 self.stats.sips += 1
-                self._send(self._sip())
+                sip = self._sip()
+                if self.faults.corrupt_rate and self._fault_rng.random() < self.faults.corrupt_rate:
+                    sip = sip[:-1] + bytes([sip[-1] ^ 0x5A])
+                    self.stats.corrupted += 1
+                self._send(sip)
 
     def _integrate_odometry(self, dist: float, turn: float) -> None:
         d, g = self.drift, self._rng.gauss
