@@ -1,0 +1,30 @@
+"""The task interface's key expressions (docs/app.md "Task interface")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TaskKeys:
+    robot: str
+
+    def __post_init__(self) -> None:
+        if not self.robot or any(c in self.robot for c in "/*$?#"):
+            raise ValueError(f"robot name {self.robot!r} must be one non-empty key chunk")
+
+    @property
+    def root(self) -> str:
+        return f"robot/{self.robot}"
+
+    pick = property(lambda self: f"{self.root}/task/pick")
+    cancel = property(lambda self: f"{self.root}/task/cancel")
+    status_all = property(lambda self: f"{self.root}/task/status/*")
+    estop = property(lambda self: f"{self.root}/estop")
+    state = property(lambda self: f"{self.root}/state")
+    pose = property(lambda self: f"{self.root}/pose")
+    alive = property(lambda self: f"{self.root}/app/alive")
+    tree = property(lambda self: f"{self.root}/app/tree")
+
+    def status(self, task: str) -> str:
+        return f"{self.root}/task/status/{task}"

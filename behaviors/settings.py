@@ -1,0 +1,66 @@
+"""Parameters of the pick (frozen; the daemon builds them from robot.toml, docs/app.md).
+Lengths m, angles rad, times s; poses 4×4."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hardware.katana.model import ArmModel, default_model
+
+HOME = (0.0, 2.0, -1.9, -1.2, 0.0)  # rad: folded over the base, hand down, camera clear
+
+
+def _eye() -> np.ndarray:
+    return np.eye(4)
+
+
+def _camera() -> np.ndarray:
+    t = np.eye(4)
+    t[:3, 3] = (0.0, 0.045, -0.14)  # on the wrist, above the hand, behind the pads
+    return t
+
+
+STAGE_TIMEOUTS = {
+    "orbit": 240.0, "model": 300.0, "plan": 120.0, "drive": 120.0, "correct": 60.0,
+    "approach": 60.0, "grasp": 30.0, "lift": 30.0, "carry": 120.0, "place": 60.0,
+    "home": 60.0,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class PickSettings:
+    """Everything the pick tree reads besides the blackboard.
+
+    base_from_plate: the arm's mounting plate in base_link. tool_from_camera: the camera
+    in the tool frame (hand-eye calibration). home: arm joints at rest and while driving.
+    orbit_*: the first orbit (distance to the target, rings, views per ring; 0 = enough
+    for 20° spacing); each re-orbit multiplies the views by `more_views`. approach: the
+    pre-grasp stand-off along the approach axis; lift: the lift height; empty_fraction:
+    a closed gripper more closed than this (0 closed … 1 open) holds nothing. table: the
+    support surface z in map (None: the lowest model point). standoff: how far from the
+    target the base stops (m, when a base is present). timeouts per stage (s)."""
+
+    arm_model: ArmModel = field(default_factory=default_model)
+    base_from_plate: np.ndarray = field(default_factory=_eye)
+    tool_from_camera: np.ndarray = field(default_factory=_camera)
+    home: tuple[float, ...] = HOME
+    orbit_distance: float = 0.30
+    orbit_rings: int = 2
+    orbit_views: int = 0
+    more_views: float = 1.5
+    min_views: int = 8
+    max_off_axis: float = math.radians(12.0)
+    approach: float = 0.08
+    lift: float = 0.10
+    empty_fraction: float = 0.03
+    table: float | None = None
+    standoff: float = 0.45
+    model_retries: int = 2
+    grasp_retries: int = 2
+    timeouts: dict[str, float] = field(default_factory=lambda: dict(STAGE_TIMEOUTS))
+    planner_top: int = 10
+    camera_timeout: float = 5.0
+    move_timeout: float = 30.0

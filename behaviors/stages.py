@@ -1,0 +1,386 @@
+"""One behaviour per stage of the pick (docs/app.md "The pick tree"). Each is a
+`Stage` script: it yields pending work (a motion, a capture, a worker job) and never
+blocks the tick. Blackboard keys (in the task's namespace) are declared per class with
+their access mode; the daemon writes `task`, `pose` (base pose in map) before each tick.
+Failure codes (the task's `error`): camera_absent, orbit_unreachable, model_failed,
+no_grasp, unreachable, arm_refused, arm_failed, drive_failed, grasp_empty, grasp_slipped,
+place_failed, timeout, canceled."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from py_trees.common import Access, Status
+
+from . import geometry as geo
+from .pending import Outcome, ProcessJob
+from .stage import Script, Stage
+from .task import PickTask
+from .work import PlannedGrasp, build_cloud, plan_grasps
+
+R, W = Access.READ, Access.WRITE
+
+
+def _pose(stage: Stage) -> tuple[float, float, float]:
+    pose = stage.get("pose")
+    return (0.0, 0.0, 0.0) if pose is None else (float(pose[0]), float(pose[1]), float(pose[2]))
+
+
+def _arm_in_map(stage: Stage, base_pose: tuple[float, float, float] | None = None) -> np.ndarray:
+    s = stage.settings
+    return geo.map_from_arm(base_pose or _pose(stage), s.base_from_plate, s.arm_model)
+
+
+def _move(stage: Stage, joints, what: str) -> Script:
+    """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
+    out = yield stage.port.arm_move(joints, stage.settings.move_timeout)
+    stage.require(out, "arm_failed", what)
+
+
+class ReceiveTarget(Stage):
+    """Takes the accepted task's target: writes `target`, resets the re-try state."""
+
+    stage = "receive"
+    keys = {"task": R, "target": W, "orbit_round": W, "excluded": W, "holding": W}
+
+    def script(self) -> Script:
+        task: PickTask = self.bb.get("task")
+        self.bb.set("target", np.asarray(task.target, float))
+        self.bb.set("orbit_round", 0)
+        self.bb.set("excluded", [])
+        self.bb.set("holding", False)
+        self.say(f"target at {np.round(task.target, 3).tolist()} m (map)", 1.0)
+        return
+        yield  # a script is a generator
+
+
+class ModelSupplied(Stage):
+    """SUCCESS with `cloud` = the model that came with the request; FAILURE (quietly:
+    no `failure` written) when the request brought none, so the orbit runs."""
+
+    stage = "model"
+    keys = {"task": R, "cloud": W}
+
+    def update(self) -> Status:
+        task: PickTask = self.bb.get("task")
+        if task.model is None:
+            return Status.FAILURE
+        self.bb.set("cloud", task.model)
+        self.say(f"model supplied with the task ({len(task.model[0])} oriented points)", 1.0)
+        return Status.SUCCESS
+
+    def initialise(self) -> None:
+        pass
+
+
+class Orbit(Stage):
+    """Flies the wrist camera around the target through the views the arm can reach and
+    takes one image per view, tagged with the camera pose from the joints reached. Each
+    new round (after a failed model) asks for `more_views` times as many views."""
+
+    stage = "orbit"
+    keys = {"target": R, "pose": R, "orbit_round": W, "images": W}
+
+    def script(self) -> Script:
+        from perception.geometry import InputError
+        from perception.orbit import default_rings, orbit_poses
+
+        s = self.settings
+        if not self.port.has_camera():
+            raise self.fail("camera_absent", "no wrist camera on this robot: cannot orbit "
+                            "(the simulated world with its camera is not running)")
+        rnd = int(self.get("orbit_round", 0))
+        self.bb.set("orbit_round", rnd + 1)
+        target = np.asarray(self.bb.get("target"), float)
+        arm_in_map = _arm_in_map(self)
+        base_views = s.orbit_views or 18
+        views_per_ring = int(math.ceil(base_views * s.more_views ** rnd))
+        try:
+            wanted = orbit_poses(target, default_rings(s.orbit_distance, s.orbit_rings,
+                                                       views_per_ring))
+        except InputError as exc:
+            raise self.fail("orbit_unreachable", f"orbit: {exc}") from None
+        views = geo.flyable_views(wanted, target, arm_in_map, s.tool_from_camera,
+                                  s.arm_model, s.max_off_axis)
+        if len(views) < s.min_views:
+            raise self.fail("orbit_unreachable", f"only {len(views)} of {len(wanted)} orbit "
+                            f"views are reachable from here (at least {s.min_views} needed)")
+        images = []
+        for i, view in enumerate(views):
+            self.say(f"round {rnd + 1}: view {i + 1}/{len(views)}", i / len(views))
+            out = yield self.port.arm_move(view.joints, s.move_timeout)
+            if not out.ok:
+                if out.code == "arm_refused":
+                    continue  # this view is lost; the others may still do
+                self.require(out, "arm_failed", f"orbit view {i + 1}")
+            reached = out.value if out.value is not None else view.joints
+            shot = yield self.port.capture(s.camera_timeout)
+            frame = self.require(shot, "camera_failed", f"image {i + 1}")
+            cam = geo.camera_pose(reached, arm_in_map, s.tool_from_camera, s.arm_model)
+            images.append((f"view_{rnd}_{i:03d}.png", frame, cam))
+        if len(images) < s.min_views:
+            raise self.fail("orbit_unreachable", f"only {len(images)} images taken "
+                            f"(at least {s.min_views} needed)")
+        self.bb.set("images", images)
+        self.say(f"{len(images)} images", 1.0)
+
+
+class BuildModel(Stage):
+    """Reconstructs the object's oriented cloud from the orbit images in a worker process
+    (perception pipeline), reporting its progress."""
+
+    stage = "model"
+    keys = {"images": R, "target": R, "cloud": W}
+
+    def script(self) -> Script:
+        images = self.bb.get("images")
+        frame0 = images[0][1]
+        job = ProcessJob(build_cloud, [im[1].image for im in images], [im[0] for im in images],
+                         frame0.intrinsics.as_dict(), np.stack([im[2] for im in images]),
+                         tuple(self.bb.get("target")), 0.12, name="model")
+        out = yield job
+        self.bb.set("cloud", self.require(out, "model_failed"))
+
+
+def stance_for(target: np.ndarray, base_pose: tuple[float, float, float],
+               standoff: float) -> tuple[float, float, float]:
+    """Where the base stops: `standoff` m from the target on the line from the base's
+    current position, facing it (map)."""
+    x, y, _ = base_pose
+    d = np.array([target[0] - x, target[1] - y])
+    dist = float(np.linalg.norm(d))
+    if dist < 1e-6:
+        return base_pose
+    u = d / dist
+    theta = math.atan2(u[1], u[0])
+    return (float(target[0] - standoff * u[0]), float(target[1] - standoff * u[1]), theta)
+
+
+class PlanGrasp(Stage):
+    """Plans grasps on the model in a worker process. The stance is where the base will
+    stand (its current pose when there is no base); F3 = the arm's reach from there.
+    Grasps in `excluded` (failed before) are left out."""
+
+    stage = "plan"
+    keys = {"cloud": R, "pose": R, "target": R, "excluded": R, "grasp": W, "stance": W}
+
+    def script(self) -> Script:
+        s = self.settings
+        points, normals = self.bb.get("cloud")
+        here = _pose(self)
+        stance = (stance_for(np.asarray(self.bb.get("target")), here, s.standoff)
+                  if self.port.has_base() else here)
+        table = s.table if s.table is not None else float(np.min(points[:, 2]))
+        job = ProcessJob(plan_grasps, points, normals, table, _arm_in_map(self, stance),
+                         list(self.get("excluded", [])), s.planner_top, s.approach, s.lift,
+                         name="plan")
+        out = yield job
+        grasps: list[PlannedGrasp] = self.require(out, "no_grasp")
+        self.bb.set("grasp", grasps[0])
+        self.bb.set("stance", stance)
+        self.say(f"grasp {grasps[0].summary()}", 1.0)
+
+
+class DriveBase(Stage):
+    """Drives the base to the planned stance; with no base, says so and succeeds."""
+
+    stage = "drive"
+    keys = {"stance": R}
+
+    def script(self) -> Script:
+        if not self.port.has_base():
+            self.say("no base on this robot: the arm works from where it stands", 1.0)
+            return
+        stance = self.bb.get("stance")
+        out = yield self.port.base_goto(stance, self.settings.timeouts["drive"])
+        self.require(out, "drive_failed", "drive to the stance")
+
+
+class Correct(Stage):
+    """Re-corrects the grasp for the base's pose error. Needs the F3/registration
+    modules; until they exist it says so and keeps the planned grasp."""
+
+    stage = "correct"
+    keys = {"grasp": R}
+
+    def script(self) -> Script:
+        if not self.port.has_base():
+            self.say("no base moved: nothing to re-correct", 1.0)
+            return
+        self.say("re-correction not available yet (perception.register missing): "
+                 "using the planned grasp", 1.0)
+        return
+        yield
+
+
+class Approach(Stage):
+    """Opens the gripper, moves to the pre-grasp (backed off along the approach), then to
+    the grasp pose."""
+
+    stage = "approach"
+    keys = {"grasp": R, "pose": R, "excluded": W}
+
+    def script(self) -> Script:
+        s = self.settings
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        arm = _arm_in_map(self)
+        q_pre = geo.solve(geo.backed_off(grasp.pose, s.approach), arm, s.arm_model,
+                          grasp.joints)
+        q_at = geo.solve(grasp.pose, arm, s.arm_model, grasp.joints)
+        if q_pre is None or q_at is None:
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            raise self.fail("unreachable", "the grasp is out of the arm's reach from where "
+                            "the base stands")
+        out = yield self.port.arm_gripper(False, s.move_timeout)
+        self.require(out, "arm_failed", "open the gripper")
+        self.say("pre-grasp", 0.3)
+        yield from _move(self, q_pre, "pre-grasp")
+        self.say("grasp pose", 0.7)
+        yield from _move(self, q_at, "grasp pose")
+
+
+class BackOff(Stage):
+    """Recovery after a refused pose: back to the pre-grasp of the current grasp (or
+    home when that is out of reach), before re-correcting and approaching again."""
+
+    stage = "approach"
+    keys = {"grasp": R, "pose": R}
+
+    def script(self) -> Script:
+        s = self.settings
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        q = geo.solve(geo.backed_off(grasp.pose, 2 * s.approach), _arm_in_map(self),
+                      s.arm_model, grasp.joints)
+        self.say("backing off", 0.0)
+        yield from _move(self, s.home if q is None else q, "back off")
+
+
+def _holding(stage: Stage) -> Script:
+    """Yield until a state sample newer than now arrives; returns the open fraction."""
+    state = stage.port.arm_state() or {}
+    seq = state.get("seq", -1)
+    out = yield _FreshState(stage, seq)
+    return float(stage.require(out, "arm_failed", "gripper state"))
+
+
+class _FreshState:
+    """Pending until the arm node publishes a state after `seq`: value = open fraction."""
+
+    def __init__(self, stage: Stage, seq: int) -> None:
+        self.stage, self.seq, self.progress, self.message = stage, seq, 0.0, ""
+        self._n = 0
+
+    def done(self) -> bool:
+        state = self.stage.port.arm_state() or {}
+        return state.get("seq", -1) > self.seq + 1
+
+    def outcome(self) -> Outcome:
+        state = self.stage.port.arm_state() or {}
+        return Outcome(True, float(state.get("gripper", {}).get("open_fraction", 0.0)))
+
+    def cancel(self) -> None:
+        pass
+
+
+class CloseGripper(Stage):
+    """Closes the gripper and checks by its encoder that something is held: an empty close
+    excludes the grasp, re-opens, backs off and fails (grasp_empty) so the tree re-plans."""
+
+    stage = "grasp"
+    keys = {"grasp": R, "pose": R, "excluded": W, "holding": W}
+
+    def script(self) -> Script:
+        s = self.settings
+        out = yield self.port.arm_gripper(True, s.move_timeout)
+        self.require(out, "arm_failed", "close the gripper")
+        fraction = yield from _holding(self)
+        if fraction <= s.empty_fraction:
+            grasp: PlannedGrasp = self.bb.get("grasp")
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            self.say(f"gripper closed empty ({fraction:.2f} open): backing off", 0.5)
+            yield self.port.arm_gripper(False, s.move_timeout)
+            q = geo.solve(geo.backed_off(grasp.pose, s.approach), _arm_in_map(self),
+                          s.arm_model, grasp.joints)
+            if q is not None:
+                yield self.port.arm_move(q, s.move_timeout)
+            raise self.fail("grasp_empty", f"the gripper closed on nothing ({fraction:.2f} "
+                            "open): the grasp is excluded from re-planning")
+        self.bb.set("holding", True)
+        self.say(f"holding ({fraction:.2f} open)", 1.0)
+
+
+class Lift(Stage):
+    """Lifts the object and checks it is still held (else grasp_slipped, grasp excluded)."""
+
+    stage = "lift"
+    keys = {"grasp": R, "pose": R, "excluded": W, "holding": W}
+
+    def script(self) -> Script:
+        s = self.settings
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        q = geo.solve(geo.raised(grasp.pose, s.lift), _arm_in_map(self), s.arm_model,
+                      grasp.joints)
+        if q is None:
+            raise self.fail("unreachable", "the lift pose is out of reach")
+        yield from _move(self, q, "lift")
+        fraction = yield from _holding(self)
+        if fraction <= s.empty_fraction:
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            self.bb.set("holding", False)
+            raise self.fail("grasp_slipped", "the object slipped out of the gripper while "
+                            "lifting: re-planning without this grasp")
+
+
+class Carry(Stage):
+    """Carries the object: the arm folds home; with a base and a place, the base drives
+    to a stance beside the place position."""
+
+    stage = "carry"
+    keys = {"task": R, "pose": R}
+
+    def script(self) -> Script:
+        s = self.settings
+        task: PickTask = self.bb.get("task")
+        yield from _move(self, s.home, "carry pose")
+        if task.place is not None and self.port.has_base():
+            stance = stance_for(task.place, _pose(self), s.standoff)
+            out = yield self.port.base_goto(stance, s.timeouts["carry"])
+            self.require(out, "drive_failed", "drive to the place")
+
+
+class Place(Stage):
+    """Sets the object down at the place position and lets go (nothing to do without a
+    place: the robot keeps holding it)."""
+
+    stage = "place"
+    keys = {"task": R, "grasp": R, "pose": R, "target": R, "holding": W}
+
+    def script(self) -> Script:
+        s = self.settings
+        task: PickTask = self.bb.get("task")
+        if task.place is None:
+            self.say("no place given: holding the object", 1.0)
+            return
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        at = geo.raised(geo.placed(grasp.pose, self.bb.get("target"), task.place), 0.005)
+        arm = _arm_in_map(self)
+        q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
+        q_at = geo.solve(at, arm, s.arm_model, grasp.joints)
+        if q_above is None or q_at is None:
+            raise self.fail("unreachable", "the place position is out of the arm's reach")
+        yield from _move(self, q_above, "above the place")
+        yield from _move(self, q_at, "place")
+        out = yield self.port.arm_gripper(False, s.move_timeout)
+        self.require(out, "place_failed", "release")
+        self.bb.set("holding", False)
+        yield from _move(self, q_above, "retreat")
+
+
+class GoHome(Stage):
+    """Folds the arm to its home joints."""
+
+    stage = "home"
+
+    def script(self) -> Script:
+        yield from _move(self, self.settings.home, "home")

@@ -1,0 +1,98 @@
+"""The long computations of the pick, as module-level functions that a worker process
+(behaviors.pending.ProcessJob) runs, so the tick thread never waits for them. Arguments
+and results are plain arrays and tuples (picklable). Frames: map (m, rad)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .pending import Failed, Progress
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedGrasp:
+    """A grasp to execute: tool pose in map (METHOD.md §5), opening width (m), score F,
+    and the arm joints (rad) that reach it from the planned stance."""
+
+    pose: np.ndarray
+    width: float
+    score: float
+    joints: tuple[float, ...]
+
+    def summary(self) -> dict:
+        return {"position": [round(float(v), 4) for v in self.pose[:3, 3]],
+                "approach": [round(float(v), 3) for v in self.pose[:3, 2]],
+                "width": round(self.width, 4), "F": round(self.score, 3)}
+
+
+def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: dict,
+                poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float,
+                say: Progress) -> tuple[np.ndarray, np.ndarray]:
+    """Orbit images with their camera poses (map) → the object's oriented cloud (points,
+    normals in map). Failed("model_failed", reason) when the images cannot give one."""
+    from perception.cloud import Roi
+    from perception.geometry import CameraIntrinsics
+    from perception.pipeline import build_model
+    from perception.sfm import ReconstructionError
+
+    steps = iter(np.linspace(0.05, 0.95, 12))
+
+    def progress(message: str) -> None:
+        say(float(next(steps, 0.95)), message)
+
+    intr = CameraIntrinsics(int(intrinsics["width"]), int(intrinsics["height"]),
+                            float(intrinsics["fx"]), float(intrinsics["fy"]),
+                            float(intrinsics["cx"]), float(intrinsics["cy"]))
+    say(0.0, f"reconstructing from {len(images)} views")
+    try:
+        result = build_model(list(images), list(names), intr, np.asarray(poses),
+                             Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
+                             progress=progress)
+    except ReconstructionError as exc:
+        raise Failed("model_failed", str(exc)) from None
+    say(1.0, f"model of {len(result.cloud)} oriented points")
+    return np.array(result.cloud.points), np.array(result.cloud.normals)
+
+
+def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
+                arm_in_map: np.ndarray, excluded: Sequence[np.ndarray], top: int,
+                approach: float, lift: float, say: Progress) -> list[PlannedGrasp]:
+    """Ranked grasps on the cloud (map) that the arm reaches from `arm_in_map` (F3 = the
+    Katana's reach) together with their pre-grasp (`approach` m back along the approach)
+    and lift (`lift` m up) poses, without those `same_grasp` as an excluded pose.
+    Failed("no_grasp", the planner's reason) when none is left."""
+    from grasp import OrientedCloud, plan
+    from grasp.cloud import CloudError
+    from hardware.katana.reach import KatanaReach
+
+    from .geometry import same_grasp
+
+    say(0.05, f"planning on {len(points)} oriented points")
+    try:
+        cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
+        reach = KatanaReach(np.asarray(arm_in_map, float))
+        result = plan(cloud, table=table, reach=reach, top=4 * top + len(excluded))
+    except (CloudError, ValueError) as exc:
+        raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
+    grasps = [g for g in result.grasps if not any(same_grasp(g.pose, e) for e in excluded)]
+    if not grasps:
+        reason = result.reason or (f"every feasible grasp ({len(result.grasps)}) already "
+                                   "failed" if result.grasps else "no feasible grasp")
+        raise Failed("no_grasp", reason)
+    from .geometry import backed_off, raised
+
+    poses = np.stack([g.pose for g in grasps])
+    q, ok = reach.solve(poses)
+    for extra in ([backed_off(p, approach) for p in poses], [raised(p, lift) for p in poses]):
+        ok &= reach.solve(np.stack(extra))[1]
+    out = [PlannedGrasp(np.array(g.pose), float(g.width), float(g.score),
+                        tuple(float(v) for v in row))
+           for g, row, good in zip(grasps, q, ok, strict=True) if good]
+    if not out:
+        raise Failed("no_grasp", "no planned grasp is reachable by the arm together with its "
+                     "pre-grasp and lift poses")
+    say(1.0, f"{len(out)} grasps, best F = {out[0].score:.2f}")
+    return out
