@@ -7,6 +7,8 @@ node's watchdog satisfied, and the node's liveliness.
         if not result.ok: ...
 
 A pending command (`send_async`) never blocks: `done()` polls, `result(timeout)` waits.
+Every command carries this client's heartbeat id (`client`), so the node's watchdog
+follows the client that issued the active command (docs/API.md).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ REPLY_MARGIN = 10.0  # s beyond a command's own timeout before the query gives u
 @dataclass(frozen=True)
 class CommandResult:
     """The node's answer: status "succeeded" | "failed" | "stopped" | "rejected" |
-    "timeout" (no answer), the error text, the joints after the command (rad)."""
+    "timeout" (no answer), the machine `code` (e.g. "busy", "device_lost",
+    "bad_request"; docs/API.md), the error text, the joints after the command (rad)."""
 
     id: str
     command: str
@@ -38,6 +41,7 @@ class CommandResult:
     error: str | None = None
     joints: tuple[float, ...] | None = None
     duration: float = 0.0
+    code: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -47,17 +51,18 @@ class CommandResult:
     def from_json(cls, raw: bytes, rid: str, command: str) -> CommandResult:
         try:
             d = json.loads(raw)
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            return cls(rid, command, "failed", f"unreadable reply {raw[:80]!r}")
-        joints = d.get("joints")
-        return cls(
-            str(d.get("id", rid)),
-            str(d.get("command", command)),
-            str(d.get("status", "failed")),
-            d.get("error"),
-            None if joints is None else tuple(float(v) for v in joints),
-            float(d.get("duration", 0.0)),
-        )
+            joints = d.get("joints")
+            return cls(
+                str(d.get("id", rid)),
+                str(d.get("command", command)),
+                str(d.get("status", "failed")),
+                d.get("error"),
+                None if joints is None else tuple(float(v) for v in joints),
+                float(d.get("duration", 0.0)),
+                d.get("code"),
+            )
+        except (UnicodeDecodeError, ValueError, TypeError, AttributeError):
+            return cls(rid, command, "failed", f"unreadable reply {raw[:80]!r}", code="internal")
 
 
 class PendingCommand:
@@ -95,7 +100,7 @@ class KatanaClient:
         heartbeat: bool = True,
     ) -> None:
         self.session, self.keys = session, ArmKeys(robot)
-        self._client_id = uuid.uuid4().hex
+        self.client_id = uuid.uuid4().hex
         self._lock = threading.Lock()
         self._state: dict[str, Any] | None = None
         self._state_event = threading.Event()
@@ -165,6 +170,7 @@ class KatanaClient:
         """Send `command` (keys.COMMANDS) with `payload`; returns at once."""
         body = dict(payload or {})
         rid = str(body.setdefault("id", uuid.uuid4().hex))
+        body.setdefault("client", self.client_id)
         if timeout is not None:
             body["timeout"] = timeout
         pending = PendingCommand(rid, command)
@@ -232,7 +238,7 @@ class KatanaClient:
         seq = 0
         try:
             while not self._hb_stop.is_set():
-                pub.put(json.dumps({"client": self._client_id, "seq": seq, "stamp": time.time()}))
+                pub.put(json.dumps({"client": self.client_id, "seq": seq, "stamp": time.time()}))
                 self._hb_sent.set()
                 seq += 1
                 self._hb_stop.wait(period)

@@ -354,10 +354,3 @@ def _decode_error_text(p: bytes) -> ErrorText:
 def error_text() -> Request[ErrorText]:
     """The firmware's last error: command, signed code, axis and text."""
     return Request(ERROR_TEXT_PAYLOAD, ERROR_TEXT_LEN, _decode_error_text)
-
-
-def encode_error_text(command: int, code: int, axis: int, text: str) -> bytes:
-    """The reply payload of the error-text request. Kept only until the emulator has its
-    own codec (sim_stubs must not share code with the driver); tests build it by hand."""
-    raw = text.encode("ascii", "replace")[:ERROR_TEXT_CHARS].ljust(ERROR_TEXT_CHARS, b"\0")
-    return bytes((ERROR_TEXT_FLAG, command & 0xFF)) + struct.pack(">b", code) + bytes((axis,)) + raw

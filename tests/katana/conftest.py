@@ -153,3 +153,88 @@ def wait_until(predicate: Callable[[], bool], deadline: float, what: str) -> Non
 def until() -> Callable[[Callable[[], bool], float, str], None]:
     """`until(predicate, deadline_s, what)`: see `wait_until`."""
     return wait_until
+
+
+class NodeRig:
+    """An emulator process, the real driver on it, an `ArmNode` on a Zenoh session that
+    listens on a free loopback port (multicast off), and a client session connected to
+    it. `client(**kw)` makes a KatanaClient; `get(command, payload)` sends a raw query
+    and returns (ok, body) of its one reply."""
+
+    def __init__(
+        self,
+        emulator: EmulatorProcess,
+        robot: str,
+        heartbeat_timeout: float = 1.0,
+        read_timeout: float = 0.3,
+        **config,
+    ) -> None:
+        import zenoh
+
+        from hardware.katana.node import ArmNode, NodeConfig
+        from hardware.nodekit.zenoh_config import loopback_config
+
+        self.emulator = emulator
+        self.arm = Katana.open(emulator.url, timeout=read_timeout, poll_interval=0.01)
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.node_session = zenoh.open(loopback_config(listen=[self.endpoint]))
+        self.session = zenoh.open(loopback_config(connect=[self.endpoint]))
+        self.node = ArmNode(
+            self.arm,
+            self.node_session,
+            NodeConfig(robot, rate=20.0, heartbeat_timeout=heartbeat_timeout, **config),
+        )
+        self.node.start()
+        self.keys = self.node.keys
+        self._clients: list = []
+        self._wait_ready()
+
+    def _wait_ready(self, deadline: float = 20.0) -> None:
+        """Until the client session sees the node's queryables (its info answers)."""
+        end = time.monotonic() + deadline
+        while time.monotonic() < end:
+            if any(r.ok is not None for r in self.session.get(self.keys.info, timeout=1.0)):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"the node's queryables were not reachable within {deadline} s")
+
+    def client(self, **kw):
+        from hardware.katana.client import KatanaClient
+
+        c = KatanaClient(self.session, self.keys.robot, **kw)
+        self._clients.append(c)
+        return c
+
+    def get(self, command: str, payload: bytes | str, timeout: float = 10.0) -> tuple[bool, dict]:
+        import json
+
+        replies = list(self.session.get(self.keys.cmd(command), payload=payload, timeout=timeout))
+        assert len(replies) == 1, f"{len(replies)} replies to {command}"
+        r = replies[0]
+        raw = r.ok.payload.to_bytes() if r.ok is not None else r.err.payload.to_bytes()
+        return r.ok is not None, json.loads(raw)
+
+    def close(self) -> None:
+        for c in self._clients:
+            c.close()
+        self.node.close()
+        self.session.close()
+        self.node_session.close()
+        self.arm.close()
+
+
+@pytest.fixture
+def node_rig(emulator) -> Iterator[Callable[..., NodeRig]]:
+    """A factory: `node_rig(*emulator_flags, tcp=None, time_scale=25, calibrated=True,
+    heartbeat_timeout=1.0, **NodeConfig fields)` → NodeRig, closed at the end."""
+    rigs: list[NodeRig] = []
+
+    def make(*flags: str, tcp=None, time_scale=FAST, calibrated=True, **kw) -> NodeRig:
+        emu = emulator(*flags, tcp=tcp, time_scale=time_scale, calibrated=calibrated)
+        rig = NodeRig(emu, f"r{os.getpid()}x{free_port()}", **kw)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in rigs:
+        rig.close()

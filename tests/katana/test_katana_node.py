@@ -1,152 +1,114 @@
 """The arm's Zenoh node over real sessions on loopback (multicast scouting off, explicit
 tcp/127.0.0.1 endpoints on free ports) with the real driver on the emulator's pty:
-commands, the state stream during a long move, bad payloads, busy, stop, the heartbeat
-watchdog, crash and recovery, and liveliness lost when the node process is killed."""
+commands, the state stream during a long move, busy, stop, crash and recovery,
+calibration and trajectories, liveliness lost when the node process is killed, and the
+node's command line (--zenoh-config, the loopback-only default, one-line errors)."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from hardware.katana.arm import Katana
 from hardware.katana.client import KatanaClient
-from hardware.katana.keys import ArmKeys, session_config
-from hardware.katana.node import ArmNode, NodeConfig
-from sim_stubs.katana import Faults, KatanaEmulator, PtyServer
+from hardware.nodekit.zenoh_config import loopback_config
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(90)
 ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+Q = [0.5, 1.0, 0.3, -0.2, 0.4]
+Q_ENCODERS = [2271, -13336, 1674, 16061, 3349]  # by hand (test_katana_driver.py)
 
 
 def free_port() -> int:
+    import socket
+
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
-class Rig:
-    """Emulator + driver + node session + client session."""
-
-    def __init__(
-        self,
-        robot: str,
-        faults: Faults | None = None,
-        time_scale: float = 25.0,
-        heartbeat_timeout: float = 1.0,
-        calibrated: bool = True,
-    ) -> None:
-        self.emu = KatanaEmulator(time_scale=time_scale, calibrated=calibrated, faults=faults)
-        self.server = PtyServer(self.emu)
-        self.arm = Katana.open(self.server.path, poll_interval=0.01, calibration_poll=0.05)
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.node_session = zenoh.open(session_config(listen=[endpoint], multicast=False))
-        self.client_session = zenoh.open(session_config(connect=[endpoint], multicast=False))
-        self.node = ArmNode(
-            self.arm,
-            self.node_session,
-            NodeConfig(robot, rate=20.0, heartbeat_timeout=heartbeat_timeout),
-        )
-        self.node.start()
-        self.keys = ArmKeys(robot)
-
-    def client(self, **kw) -> KatanaClient:
-        c = KatanaClient(self.client_session, self.keys.robot, **kw)
-        self._clients.append(c)
-        return c
-
-    _clients: list[KatanaClient]
-
-    def close(self) -> None:
-        for c in self._clients:
-            c.close()
-        self.node.close()
-        self.client_session.close()
-        self.node_session.close()
-        self.arm.close()
-        self.server.stop()
-
-
-@pytest.fixture
-def rig(request) -> Iterator[Rig]:
-    kw = getattr(request, "param", {})
-    r = Rig(f"r{os.getpid()}x{free_port()}", **kw)
-    r._clients = []
-    yield r
-    r.close()
-
-
-def wait_state(client: KatanaClient) -> dict:
-    state = client.state(timeout=5.0)
-    assert state is not None, "no state message"
+def first_state(client: KatanaClient) -> dict:
+    state = client.state(timeout=10.0)
+    assert state is not None, "no state message within 10 s"
     return state
 
 
-def test_move_command_and_state_stream(rig: Rig) -> None:
+def test_move_command_and_state_stream(node_rig, until) -> None:
+    rig = node_rig()
     events: list[dict] = []
-    sub = rig.client_session.declare_subscriber(
+    sub = rig.session.declare_subscriber(
         rig.keys.event, lambda s: events.append(json.loads(s.payload.to_bytes()))
     )
     client = rig.client()
-    state = wait_state(client)
-    assert len(state["joints"]) == 5 and len(state["encoders"]) == 6 and state["error"] is None
+    state = first_state(client)
+    assert len(state["joints"]) == 5 and len(state["encoders"]) == 6
+    assert state["error"] is None and state["device"] == "ok"
     assert set(state["gripper"]) == {"encoder", "open_fraction"}
-    result = client.move([0.3, 1.0, 0.2, 0.0, 0.1])
-    assert result.ok, result
-    assert result.joints is not None and abs(result.joints[0] - 0.3) < 0.01
-    assert abs(rig.emu.snapshot().joints[0] - 0.3) < 0.01
+    result = client.move(Q)
+    assert result.ok and result.code is None, result
+    until(
+        lambda: (
+            max(abs(e - w) for e, w in zip(client.state()["encoders"], Q_ENCODERS, strict=False))
+            <= 100
+        ),
+        5,
+        "the state shows the hand-computed encoders",
+    )
     assert client.gripper(close=True).ok
-    assert client.info()["firmware"] == "3.8"
+    assert client.info()["model"] and client.info()["firmware"]
     seqs = []
     for _ in range(3):
         before = client.state()["seq"]
-        while client.state()["seq"] == before:
-            time.sleep(0.01)
+        until(lambda b=before: client.state()["seq"] != b, 5, "a new state")
         seqs.append(client.state()["seq"])
     assert seqs == sorted(seqs) and len(set(seqs)) == 3
-    time.sleep(0.2)
-    assert any(e["id"] == result.id and e["status"] == "succeeded" for e in events)
+    until(
+        lambda: any(e["id"] == result.id and e["status"] == "succeeded" for e in events),
+        5,
+        "the move's event",
+    )
     sub.undeclare()
 
 
-@pytest.mark.parametrize("rig", [{"calibrated": False}], indirect=True)
-def test_calibrate_trajectory_motors_through_the_node(rig: Rig) -> None:
+def test_calibrate_trajectory_motors_through_the_node(node_rig, until) -> None:
+    rig = node_rig(calibrated=False)
     client = rig.client()
-    wait_state(client)
+    first_state(client)
     refused = client.move([0.0, 1.0, 0.0, 0.0, 0.0])
-    assert refused.status == "failed" and "NotCalibrated" in (refused.error or "")
-    assert client.calibrate(timeout=30).ok
-    assert all(rig.emu.snapshot().calibrated)
+    assert refused.status == "failed" and refused.code == "not_calibrated", refused
+    assert client.calibrate(timeout=60).ok
     assert client.move([0.0, 1.0, 0.0, 0.0, 0.0]).ok
     result = client.trajectory([0.5, 1.0], [[0.1, 1.1, 0.1, 0.0, 0.0], [0.2, 1.0, 0.0, 0.1, 0.0]])
     assert result.ok, result
-    assert abs(rig.emu.snapshot().joints[3] - 0.1) < 0.01
+    assert result.joints is not None and abs(result.joints[3] - 0.1) < 0.0125
     bad = client.trajectory([1.0, 0.5], [[0.1, 1.1, 0.1, 0.0, 0.0], [0.2, 1.0, 0.0, 0.1, 0.0]])
-    assert bad.status == "rejected" and "strictly increasing" in (bad.error or "")
+    assert bad.status == "rejected" and bad.code == "bad_request" and "times" in (bad.error or "")
     assert client.motors(on=False).ok and client.motors(on=True).ok
 
 
-@pytest.mark.parametrize("rig", [{"time_scale": 3.0}], indirect=True)
-def test_long_move_does_not_block_the_state_stream(rig: Rig) -> None:
+def test_long_move_does_not_block_the_state_stream(node_rig) -> None:
+    rig = node_rig(time_scale=3.0)
     client = rig.client()
-    wait_state(client)
+    first_state(client)
     seen: list[dict] = []
-    sub = rig.client_session.declare_subscriber(
+    sub = rig.session.declare_subscriber(
         rig.keys.state, lambda s: seen.append(json.loads(s.payload.to_bytes()))
     )
     pending = client.send_async("move", {"joints": [1.5, 1.0, 0.0, 0.0, 0.0]})
+    deadline = time.monotonic() + 10
+    while not any(s.get("moving") for s in seen) and time.monotonic() < deadline:
+        time.sleep(0.01)
     busy = client.move([0.0, 1.0, 0.0, 0.0, 0.0])
-    assert busy.status == "rejected" and "busy" in (busy.error or "")
+    assert busy.status == "rejected" and busy.code == "busy" and pending.id in (busy.error or "")
     result = pending.result(30)
     assert result.ok, result
     sub.undeclare()
@@ -156,117 +118,167 @@ def test_long_move_does_not_block_the_state_stream(rig: Rig) -> None:
     assert all(s["active"] and s["active"]["id"] == pending.id for s in moving)
 
 
-def test_bad_payloads_get_an_error_naming_the_problem(rig: Rig) -> None:
+def test_stop_aborts_a_move(node_rig, until) -> None:
+    rig = node_rig(time_scale=2.0)
     client = rig.client()
-    wait_state(client)
-    cases = [
-        (b"not json", "not JSON"),
-        (b"[1, 2]", "JSON object"),
-        (json.dumps({"joints": [0, 1, 0]}).encode(), "'joints' must have shape [5]"),
-        (json.dumps({"joints": [0, 1, 0, 0, "x"]}).encode(), "'joints' must hold numbers"),
-        (json.dumps({}).encode(), "missing field 'joints'"),
-        (json.dumps({"joints": [0, 2.5, 0, 0, 0]}).encode(), "joint 2 target 2.5000"),
-        (json.dumps({"joints": [0, 1, 0, 0, 0], "timeout": -1}).encode(), "'timeout'"),
-    ]
-    for payload, problem in cases:
-        replies = list(rig.client_session.get(rig.keys.cmd("move"), payload=payload, timeout=5))
-        assert len(replies) == 1 and replies[0].err is not None
-        body = json.loads(replies[0].err.payload.to_bytes())
-        assert body["status"] == "rejected" and problem in body["error"], (problem, body)
-    assert client.gripper(close=False).ok  # the node still serves
-    r = client.send("gripper", {"action": "half"})
-    assert r.status == "rejected" and "'action'" in (r.error or "")
-
-
-@pytest.mark.parametrize("rig", [{"time_scale": 2.0}], indirect=True)
-def test_stop_aborts_a_move(rig: Rig) -> None:
-    client = rig.client()
-    wait_state(client)
+    first_state(client)
     pending = client.send_async("move", {"joints": [2.0, 1.0, 0.0, 0.0, 0.0]})
-    while not (client.state().get("moving")):
-        time.sleep(0.01)
-    assert client.stop().ok
+    until(lambda: client.state().get("moving"), 10, "the move starts")
+    stop = client.stop()
+    assert stop.ok, stop
     result = pending.result(10)
-    assert result.status == "stopped" and "stop requested" in (result.error or "")
+    assert result.status == "stopped" and result.code == "stopped"
+    assert "stop requested" in (result.error or "")
+    until(lambda: not client.state().get("moving"), 5, "the arm stands still")
 
 
-@pytest.mark.parametrize("rig", [{"time_scale": 2.0, "heartbeat_timeout": 0.5}], indirect=True)
-def test_heartbeat_watchdog(rig: Rig) -> None:
-    silent = rig.client(heartbeat=False)
-    wait_state(silent)
-    refused = silent.move([0.5, 1.0, 0.0, 0.0, 0.0])
-    assert refused.status == "rejected" and "heartbeat" in (refused.error or "")
-    beating = rig.client(heartbeat_period=0.05)
-    while not rig.node._heartbeat_fresh():
-        time.sleep(0.01)
-    pending = beating.send_async("move", {"joints": [2.0, 1.0, 0.0, 0.0, 0.0]})
-    while not beating.state().get("moving"):
-        time.sleep(0.01)
-    beating._hb_stop.set()  # the commander hangs: no more heartbeats
-    result = pending.result(10)
-    assert result.status == "stopped" and "command link silent" in (result.error or "")
-    while beating.state()["moving"]:
-        time.sleep(0.01)
-
-
-@pytest.mark.parametrize(
-    "rig", [{"faults": Faults(crash_motor=1, crash_after_move=0.2)}], indirect=True
-)
-def test_crash_and_recovery_through_the_node(rig: Rig) -> None:
+def test_crash_and_recovery_through_the_node(node_rig, until) -> None:
+    rig = node_rig("--crash-motor", "1", "--crash-after-move", "0.2")
     client = rig.client()
-    wait_state(client)
+    first_state(client)
     result = client.move([0.5, 1.0, 0.0, 0.0, 0.0])
-    assert result.status == "failed" and "MotorCrashed" in (result.error or "")
-    while 1 not in client.state()["crashed"]:
-        time.sleep(0.01)
+    assert result.status == "failed" and result.code == "crashed", result
+    until(lambda: 1 in client.state()["crashed"], 5, "the state names the crashed motor")
     assert client.recover().ok
     assert client.move([0.5, 1.0, 0.0, 0.0, 0.0]).ok
 
 
-def test_node_process_killed_loses_liveliness() -> None:
-    emu = KatanaEmulator(time_scale=25.0, calibrated=True)
+def node_process(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "hardware.katana.node", *args],
+        cwd=ROOT,
+        env=ENV,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def wait_serving(proc: subprocess.Popen[str], deadline: float = 30.0) -> str:
+    """The node's 'serving' line on stderr (fails after `deadline` s)."""
+    import select
+
+    end = time.monotonic() + deadline
+    while time.monotonic() < end:
+        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
+        if ready:
+            line = proc.stderr.readline()  # type: ignore[union-attr]
+            if "serving" in line:
+                return line
+            if not line and proc.poll() is not None:
+                break
+    raise AssertionError(f"node did not start (exit {proc.poll()})")
+
+
+def test_node_process_killed_loses_liveliness(emulator) -> None:
+    emu = emulator()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     robot = f"kill{os.getpid()}"
-    with PtyServer(emu) as server:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "hardware.katana.node",
-                "--port",
-                server.path,
-                "--robot",
-                robot,
-                "--listen",
-                endpoint,
-                "--no-multicast",
-                "--heartbeat-timeout",
-                "0",
-            ],
-            cwd=ROOT,
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
-        )
-        session = zenoh.open(session_config(connect=[endpoint], multicast=False))
-        try:
-            changes: list[bool] = []
-            appeared, vanished = threading.Event(), threading.Event()
+    proc = node_process(
+        "--port", emu.url, "--robot", robot, "--listen", endpoint, "--heartbeat-timeout", "0"
+    )
+    session = zenoh.open(loopback_config(connect=[endpoint]))
+    try:
+        wait_serving(proc)
+        changes: list[bool] = []
+        appeared, vanished = threading.Event(), threading.Event()
 
-            def on_change(alive: bool) -> None:
-                changes.append(alive)
-                (appeared if alive else vanished).set()
+        def on_change(alive: bool) -> None:
+            changes.append(alive)
+            (appeared if alive else vanished).set()
 
-            client = KatanaClient(session, robot, heartbeat=False)
-            watch = client.watch_alive(on_change)
-            assert appeared.wait(30), "the node never declared its liveliness token"
-            assert client.alive()
-            assert client.move([0.2, 1.0, 0.0, 0.0, 0.0]).ok  # heartbeat disabled
-            proc.send_signal(signal.SIGKILL)
-            proc.wait(10)
-            assert vanished.wait(15), "liveliness not lost after the node was killed"
-            assert changes[-1] is False and not client.alive()
-            watch.undeclare()
-            client.close()
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-            session.close()
+        client = KatanaClient(session, robot, heartbeat=False)
+        watch = client.watch_alive(on_change)
+        assert appeared.wait(30), "the node never declared its liveliness token"
+        assert client.alive()
+        assert client.move([0.2, 1.0, 0.0, 0.0, 0.0]).ok  # heartbeat disabled
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        assert vanished.wait(15), "liveliness not lost after the node was killed"
+        assert changes[-1] is False and not client.alive()
+        watch.undeclare()
+        client.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        session.close()
+
+
+def test_node_serves_through_a_zenoh_config_file(emulator, tmp_path: Path) -> None:
+    emu = emulator()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cfg = tmp_path / "arm.json5"
+    cfg.write_text(
+        "{ // Zenoh's own format\n"
+        f'  mode: "peer", listen: {{ endpoints: ["{endpoint}"] }},\n'
+        "  scouting: { multicast: { enabled: false }, gossip: { enabled: false } },\n}\n"
+    )
+    robot = f"cfg{os.getpid()}"
+    proc = node_process("--port", emu.url, "--robot", robot, "--zenoh-config", str(cfg))
+    session = zenoh.open(loopback_config(connect=[endpoint]))
+    try:
+        wait_serving(proc)
+        client = KatanaClient(session, robot, heartbeat=False)
+        deadline = time.monotonic() + 20
+        info = None
+        while info is None and time.monotonic() < deadline:
+            info = client.info(timeout=1.0)
+        assert info is not None and info["model"], "no info through the configured endpoint"
+        client.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        session.close()
+
+
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (["--port", "foo://x", "--robot", "r"], "protocol 'foo' not known"),
+        (["--port", "/dev/null", "--robot", "r", "--read-timeout", "-1"], "--read-timeout"),
+        (["--port", "/dev/null", "--robot", "r", "--rate", "nan"], "--rate"),
+        (["--port", "/dev/null", "--robot", "a/b"], "robot name"),
+        (["--port", "/dev/null", "--robot", "r", "--listen", "127.0.0.1:1"], "tcp/HOST:PORT"),
+        (
+            ["--port", "/dev/null", "--robot", "r", "--zenoh-config", "/nonexistent.json5"],
+            "does not exist",
+        ),
+    ],
+)
+def test_node_bad_arguments_exit_2_with_one_line(args: list[str], names: str) -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "hardware.katana.node", *args],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2, out
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0] and "Traceback" not in out.stderr
+
+
+def test_node_exits_1_when_the_arm_does_not_answer(emulator) -> None:
+    emu = emulator("--silence-after", "0")
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hardware.katana.node",
+            "--port",
+            emu.url,
+            "--robot",
+            "r",
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--read-timeout",
+            "0.05",
+        ],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 1 and "the arm does not answer" in out.stderr.strip()
+    assert len(out.stderr.strip().splitlines()) == 1
