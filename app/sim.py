@@ -107,9 +107,7 @@ def _with_world(world_launch: Any, robot: str, obj: str | None, seed: int,
 def _emulators_only(time_scale: float) -> SimRobot:
     notes = ["simulated world (sim_stubs.world.launch) not available: no camera — the "
              "orbit/model stages fail with camera_absent unless a task brings its model"]
-    katana = procs.spawn("sim_stubs.katana", ["--pty", "--calibrated",
-                                              "--time-scale", str(time_scale)])
-    port = procs.first_line(katana, "Katana emulator")
+    katana, port = katana_emulator(time_scale)
     children = [katana]
     base_port = None
     if _have("hardware.base.node") and _have("sim_stubs.base"):
@@ -122,10 +120,24 @@ def _emulators_only(time_scale: float) -> SimRobot:
     return SimRobot(port, base_port, False, mount, None, notes, children)
 
 
+def arm_node(port: str, robot: str, endpoint: str, rate: float = KATANA_RATE
+             ) -> subprocess.Popen[str]:
+    """The real Katana driver node on `port`, connecting to `endpoint`."""
+    return procs.spawn("hardware.katana.node", [
+        "--port", port, "--robot", robot, "--connect", endpoint, "--no-multicast",
+        "--rate", str(rate)])
+
+
+def katana_emulator(time_scale: float = 1.0, faults: tuple[str, ...] = ()
+                    ) -> tuple[subprocess.Popen[str], str]:
+    """The Katana emulator (calibrated) on a pty: (process, pty path)."""
+    proc = procs.spawn("sim_stubs.katana", ["--pty", "--calibrated", "--time-scale",
+                                            str(time_scale), *faults])
+    return proc, procs.first_line(proc, "Katana emulator")
+
+
 def _start_nodes(sim: SimRobot, robot: str, endpoint: str) -> None:
-    sim.nodes["arm"] = procs.spawn("hardware.katana.node", [
-        "--port", sim.katana_port, "--robot", robot, "--connect", endpoint, "--no-multicast",
-        "--rate", str(KATANA_RATE)])
+    sim.nodes["arm"] = arm_node(sim.katana_port, robot, endpoint)
     if sim.base_port is not None:
         sim.nodes["base"] = procs.spawn("hardware.base.node", [
             "--port", sim.base_port, "--robot", robot, "--connect", endpoint])

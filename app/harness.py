@@ -1,0 +1,115 @@
+"""An emulated arm with its real driver node, and an in-process daemon: what the tests
+and the benchmark (app.bench) run against. Everything on loopback with explicit free
+ports and multicast scouting off; every wait has its own deadline."""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from behaviors.geometry import xyz_yaw
+from behaviors.settings import PickSettings
+from hardware.katana.client import KatanaClient
+from hardware.nodekit.zenoh_config import loopback_config
+
+from . import procs
+from .config import DaemonConfig
+from .daemon import Daemon
+from .sim import arm_node, katana_emulator
+
+ARM_MOUNT = (0.10, 0.0, 0.237, 0.0)  # the simulated robot's plate in base_link (m, rad)
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def wait_until(check: Callable[[], Any], timeout: float, what: str, period: float = 0.02
+               ) -> Any:
+    """Poll `check()` until truthy (returned) or raise TimeoutError naming `what`."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = check()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what} not within {timeout:g} s")
+        time.sleep(period)
+
+
+class EmulatedArm:
+    """The Katana emulator (child process, pty) and the real node on it (child process),
+    connected to `endpoint`. `kill_node()` / `start_node()` for fault tests."""
+
+    def __init__(self, robot: str, endpoint: str, time_scale: float = 4.0,
+                 faults: tuple[str, ...] = ()) -> None:
+        self.robot, self.endpoint = robot, endpoint
+        self.emulator, self.port = katana_emulator(time_scale, faults)
+        self.node: subprocess.Popen[str] | None = None
+        self.start_node()
+
+    def start_node(self) -> None:
+        self.node = arm_node(self.port, self.robot, self.endpoint)
+
+    def kill_node(self) -> None:
+        if self.node is not None:
+            self.node.kill()
+            self.node.wait(5.0)
+            procs.stop(self.node)
+            self.node = None
+
+    def close(self) -> None:
+        if self.node is not None:
+            procs.stop(self.node)
+        procs.stop(self.emulator)
+
+
+def wait_arm(session: zenoh.Session, robot: str, timeout: float = 30.0) -> None:
+    """Until the arm node publishes its state."""
+    client = KatanaClient(session, robot, heartbeat=False)
+    try:
+        wait_until(lambda: client.state(timeout=0.2) is not None, timeout, "arm node state")
+    finally:
+        client.close()
+
+
+def daemon_config(robot: str, endpoint: str, journal: Path, **changes: Any) -> DaemonConfig:
+    """A daemon configuration for the emulated arm (no base, no camera)."""
+    from hardware.nodekit.zenoh_config import SessionOptions
+
+    settings = PickSettings(base_from_plate=xyz_yaw(ARM_MOUNT), move_timeout=20.0)
+    settings = dataclasses.replace(settings, **changes.pop("settings", {}))
+    return DaemonConfig(robot=robot, zenoh=SessionOptions(listen=(endpoint,)), journal=journal,
+                        settings=settings, **changes)
+
+
+class DaemonThread:
+    """A Daemon ticking in a thread of this process (its own session, listening)."""
+
+    def __init__(self, config: DaemonConfig) -> None:
+        self.config = config
+        self.daemon = Daemon(config)
+        self.daemon.start()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.daemon.run, args=(self._stop,),
+                                        daemon=True, name="daemon-tick")
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10.0)
+        self.daemon.close()
+
+
+def client_session(endpoint: str) -> zenoh.Session:
+    return zenoh.open(loopback_config(connect=(endpoint,)))
