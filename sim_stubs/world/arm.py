@@ -112,28 +112,6 @@ def encoders_from_joints(q: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
-@dataclass(frozen=True)
-class HandGeometry:
-    """The two-finger hand (METHOD §6 defaults), m, in the tool frame: each finger a box
-    ``finger_thickness`` (x, including the ``pad_thickness`` sponge) × ``pad_width`` (y) ×
-    ``pad_length`` (z) centred on its pad centre; the palm ``palm_depth`` deep behind the
-    fingers; opening 0 … ``max_opening`` between the pads; each finger pushes with at most
-    ``finger_force`` N."""
-
-    pad_length: float = 0.060
-    pad_width: float = 0.030
-    finger_thickness: float = 0.010
-    pad_thickness: float = 0.004
-    max_opening: float = 0.050
-    palm_depth: float = 0.040
-    finger_force: float = 20.0
-
-    @property
-    def palm_width(self) -> float:
-        """Extent of the palm along the closing axis (m)."""
-        return self.max_opening + 2 * self.finger_thickness
-
-
 def opening_from_encoder(encoder: float, max_opening: float = 0.050) -> float:
     """Gap between the pads (m) for a gripper encoder value (ticks), linear between
     closed (0) and open (``max_opening``), clipped to that range."""

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from grasp.config import HandGeometry
 from perception.geometry import CameraIntrinsics, rotation_about
 
-from .arm import HandGeometry
-from .objects import OBJECT_NAMES, WorldObject, world_object
+from .objects import WorldObject, world_object
 
 BASE_SIZE = (0.455, 0.381, 0.237)
 """Pioneer-3-DX-like base body: length, width, height of the top plate above the floor (m)."""
@@ -53,7 +53,8 @@ class TableSpec:
 class WorldConfig:
     """Everything that makes one world: the object (a name of :data:`OBJECT_NAMES` or a
     :class:`WorldObject`), the seed (object placement on the table, textures), the table,
-    the base's start pose (x, y, θ in map), the hand, the wrist camera and its
+    the base's start pose (x, y, θ in map), the hand (METHOD §6 geometry, each finger's
+    force limit ``squeeze`` in N, the pads' friction µ), the wrist camera and its
     intrinsics, the physics time step (s) and the texture resolution (texels)."""
 
     obj: str | WorldObject = "box"
@@ -61,6 +62,8 @@ class WorldConfig:
     table: TableSpec = TableSpec()
     base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     hand: HandGeometry = HandGeometry()
+    squeeze: float = 10.0
+    pad_friction: float = 0.5
     tool_from_camera: NDArray[np.float64] = field(default_factory=default_tool_from_camera)
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics.default)
     timestep: float = 0.002
@@ -72,8 +75,6 @@ class WorldConfig:
         """The object, built if given by name."""
         if isinstance(self.obj, WorldObject):
             return self.obj
-        if self.obj not in OBJECT_NAMES:
-            raise ValueError(f"unknown object '{self.obj}' (known: {', '.join(OBJECT_NAMES)})")
         return world_object(self.obj)
 
     def placement(self) -> tuple[float, float, float]:

@@ -9,8 +9,9 @@ Bodies and joints (names are part of the module's interface, used by
   about z) put base_link at the base emulator's true pose; body, wheels.
 - the arm on the plate at ``ARM_MOUNT``: hinges ``j1`` … ``j5`` whose angles are the ROS
   joint angles (rad) of :mod:`sim_stubs.world.arm`; site ``tool`` is the grasp frame;
-  the hand's slides ``finger1``, ``finger2`` (each the half opening, m, coupled equal) and
-  the force-limited position actuator ``grip`` closing them; camera ``wrist``.
+  camera ``wrist``; the hand is the physics object set's (:func:`sim_stubs.physics.hand_mjcf`,
+  named ``gripper``): slides ``gripper/finger1``, ``gripper/finger2`` (travel from open,
+  m, coupled equal), force-limited position actuators ``gripper/close1``, ``close2``.
 - camera ``view``: a free camera for pictures.
 
 Robot joints are driven kinematically (their positions set every step); they carry a
@@ -28,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_stubs.objects import ObjectMesh
+from sim_stubs.physics.hand import hand_mjcf, hand_names  # noqa: F401 - re-exported
+from sim_stubs.physics.mjcf import Mjcf
 from sim_stubs.textures import rich_texture, table_texture
 
 from . import arm
@@ -41,10 +44,10 @@ TOOL_IN_LINK5 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 ROBOT_ARMATURE = 100.0
 """kg·m² (or kg on slides): makes the kinematically driven robot joints stiff."""
 
-# contype / conaffinity: table 1/1, floor 4/4, objects 5/5, robot 2/1
+# contype / conaffinity: table and objects 1/1, floor 0/1 (objects only), robot 2/1
 _TABLE = 'contype="1" conaffinity="1"'
-_FLOOR = 'contype="4" conaffinity="4"'
-_OBJECT = 'contype="5" conaffinity="5"'
+_FLOOR = 'contype="0" conaffinity="1"'
+_OBJECT = 'contype="1" conaffinity="1"'
 _ROBOT = 'contype="2" conaffinity="1"'
 _VISUAL = 'contype="0" conaffinity="0"'
 
@@ -89,8 +92,8 @@ def _table_xml(config: WorldConfig) -> str:
     </body>"""
 
 
-def _part_xml(part: ConvexPart, name: str, attributes: str) -> str:
-    shape = (f'type="mesh" mesh="{name}"' if part.kind == "hull"
+def _part_xml(part: ConvexPart, name: str, attributes: str, mesh: str) -> str:
+    shape = (f'type="mesh" mesh="{mesh}"' if part.kind == "hull"
              else f'type="{part.kind}" size="{_f(part.size)}"')
     return f'<geom name="{name}" {shape} pos="{_f(part.pos)}" quat="{_f(part.quat)}" {attributes}/>'
 
@@ -108,10 +111,11 @@ def _object_xml(config: WorldConfig) -> tuple[str, str]:
         if part.kind == "hull":
             assets.append(f'<mesh name="{name}" vertex="{_f(part.vertices)}"/>')
         geoms.append(_part_xml(part, name, f'mass="{mass:.9g}" group="3" rgba="0.2 0.8 0.2 0.3"'
-                               f' friction="{obj.friction} 0.01 0.001" condim="4" {_OBJECT}'))
+                               f' friction="{obj.friction} 0.01 0.001" condim="4" {_OBJECT}',
+                               name))
         if obj.mesh is None:
-            geoms.append(_part_xml(part, f"{name}:visual" if part.kind != "hull" else name,
-                                   f'mass="0" material="m_obj_parts" {_VISUAL}'))
+            geoms.append(_part_xml(part, f"{name}:visual",
+                                   f'mass="0" material="m_obj_parts" {_VISUAL}', name))
     if obj.mesh is not None:
         geoms.append(f'<geom name="object:{obj.name}:visual" type="mesh" mesh="object"'
                      f' material="m_obj" mass="0" {_VISUAL}/>')
@@ -134,47 +138,36 @@ def _camera_xml(name: str, pose: NDArray[np.float64], config: WorldConfig) -> st
             f' principalpixel="{(k.width - 1) / 2 - k.cx:.9g} {(k.height - 1) / 2 - k.cy:.9g}"/>')
 
 
-def _hand_xml(config: WorldConfig) -> str:
+GRIPPER = "gripper"
+"""Name of the physics hand inside the world (its geoms ``gripper/pad1`` …)."""
+
+
+def _hand_xml(config: WorldConfig) -> tuple[str, Mjcf]:
+    """The hand: the physics object set's force-limited two-finger hand (METHOD §6) as
+    a child of the wrist-roll link, the tool site, the flange and the wrist camera."""
     h = config.hand
-    pad_t, rigid_t = h.pad_thickness, h.finger_thickness - h.pad_thickness
-    half_len, half_w = h.pad_length / 2, h.pad_width / 2
-    palm_z = -half_len - h.palm_depth / 2
-    fingers = []
-    for i, sign in ((1, -1.0), (2, 1.0)):
-        fingers.append(f"""
-          <body name="finger{i}">
-            <joint name="finger{i}" type="slide" axis="{sign:g} 0 0"
-                  range="0 {h.max_opening / 2:.9g}"
-                   damping="20" armature="0.01"/>
-            <geom name="pad{i}" type="box" size="{pad_t / 2:.9g} {half_w:.9g} {half_len:.9g}"
-                  pos="{sign * pad_t / 2:.9g} 0 0" mass="0.01" material="m_pad"
-                  friction="1.2 0.02 0.002"
-                  condim="4" solref="0.008 1" {_ROBOT}/>
-            <geom name="finger{i}:body" type="box"
-                  size="{rigid_t / 2:.9g} {half_w:.9g} {half_len:.9g}"
-                  pos="{sign * (pad_t + rigid_t / 2):.9g} 0 0" mass="0.03"
-                  material="m_finger" {_ROBOT}/>
-          </body>""")
+    gripper = hand_mjcf(h, name=GRIPPER, squeeze=config.squeeze, friction=config.pad_friction,
+                        mocap=False, pos=(0.0, 0.0, 0.0))
+    half_len = h.pad_length / 2
+    flange = arm.FLANGE_TO_TOOL - half_len - h.palm_depth
     tool_quat = _quat(TOOL_IN_LINK5)
-    return f"""
-            <body name="hand" pos="{arm.TOOL_LENGTH:.9g} 0 0" quat="{_f(tool_quat)}" gravcomp="1">
+    body = f"""
+            <body name="hand" pos="{arm.TOOL_LENGTH:.9g} 0 0" quat="{_f(tool_quat)}"
+                  gravcomp="1" childclass="robot">
               <site name="tool" size="0.004" rgba="1 0 0 1" group="4"/>
-              <geom name="arm:palm" type="box"
-                    size="{h.palm_width / 2:.9g} {half_w:.9g} {h.palm_depth / 2:.9g}"
-                    pos="0 0 {palm_z:.9g}" mass="0.2" material="m_finger" {_ROBOT}/>
-              <geom name="arm:flange" type="cylinder"
-                    size="0.025 {(arm.FLANGE_TO_TOOL - half_len - h.palm_depth) / 2:.9g}"
-                    pos="0 0 {-(arm.FLANGE_TO_TOOL + half_len + h.palm_depth) / 2:.9g}" mass="0.2"
-                    material="m_arm" {_ROBOT}/>
+              <geom name="arm:flange" type="cylinder" size="0.025 {flange / 2:.9g}"
+                    pos="0 0 {-(arm.FLANGE_TO_TOOL + half_len + h.palm_depth) / 2:.9g}"
+                    mass="0.2" material="m_arm"/>
               <geom name="arm:camera" type="box" size="0.02 0.012 0.015"
                     pos="{_f(config.tool_from_camera[:3, 3] - [0, 0, 0.012])}" mass="0.05"
                     material="m_finger" {_VISUAL}/>
               {_camera_xml("wrist", config.tool_from_camera, config)}
-              {"".join(fingers)}
+              {gripper.body}
             </body>"""
+    return body, gripper
 
 
-def _arm_xml(config: WorldConfig) -> str:
+def _arm_xml(config: WorldConfig, hand_body: str) -> str:
     lo, hi = arm.JOINT_LOWER, arm.JOINT_UPPER
     a = f'armature="{ROBOT_ARMATURE}" damping="0"'
     return f"""
@@ -211,7 +204,7 @@ def _arm_xml(config: WorldConfig) -> str:
                         pos="{0.04 + (arm.WRIST_TO_FLANGE - 0.04) / 2:.9g} 0 0"
                         quat="0.7071068 0 0.7071068 0"
                         mass="0.3" material="m_arm" {_ROBOT}/>
-                  {_hand_xml(config)}
+                  {hand_body}
                 </body>
               </body>
             </body>
@@ -220,7 +213,7 @@ def _arm_xml(config: WorldConfig) -> str:
       </body>"""
 
 
-def _base_xml(config: WorldConfig) -> str:
+def _base_xml(config: WorldConfig, hand_body: str) -> str:
     lx, ly, lz = BASE_SIZE
     a = f'armature="{ROBOT_ARMATURE * 10}" damping="0"'
     body_lo = WHEEL_RADIUS * 0.6
@@ -237,7 +230,7 @@ def _base_xml(config: WorldConfig) -> str:
             size="{lx / 2:.9g} {ly / 2 - 0.03:.9g} {(lz - body_lo) / 2:.9g}"
             pos="-0.03 0 {(lz + body_lo) / 2:.9g}" mass="9" material="m_base" {_ROBOT}/>
       {wheels}
-      {_arm_xml(config)}
+      {_arm_xml(config, hand_body)}
     </body>"""
 
 
@@ -249,6 +242,7 @@ def build_mjcf(config: WorldConfig) -> tuple[str, dict[str, bytes]]:
     assets = {"object.png": _png(texture), "table.png": _png(table_texture(n, config.seed + 1)),
               "cube.png": _png(rich_texture(n, config.seed + 7)[: (n // 4) * 3, : (n // 4) * 4])}
     object_body, object_assets = _object_xml(config)
+    hand_body, gripper = _hand_xml(config)
     sx, sy = config.table.size
     face = ObjectMesh("table_face",
                       np.array([[-sx / 2, -sy / 2, 0], [sx / 2, -sy / 2, 0],
@@ -259,6 +253,9 @@ def build_mjcf(config: WorldConfig) -> tuple[str, dict[str, bytes]]:
 <mujoco model="sim_world">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{config.timestep}" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <default>
+    <default class="robot"><geom {_ROBOT}/></default>
+  </default>
   <visual>
     <global offwidth="{max(k.width, 1280)}" offheight="{max(k.height, 960)}"/>
     <headlight active="0"/>
@@ -292,18 +289,12 @@ def build_mjcf(config: WorldConfig) -> tuple[str, dict[str, bytes]]:
     <geom name="floor" type="plane" size="6 6 0.1" material="m_floor" {_FLOOR}/>
     {_table_xml(config)}
     {object_body}
-    {_base_xml(config)}
+    {_base_xml(config, hand_body)}
     <camera name="view" pos="0 0 3" fovy="45"/>
   </worldbody>
-  <equality>
-    <joint name="fingers_coupled" joint1="finger1" joint2="finger2" polycoef="0 1 0 0 0"
-          solref="0.004 1"/>
-  </equality>
-  <actuator>
-    <position name="grip" joint="finger1" kp="2000"
-          ctrlrange="-0.02 {config.hand.max_opening / 2:.9g}"
-              forcerange="-{config.hand.finger_force} {config.hand.finger_force}"/>
-  </actuator>
+  <equality>{gripper.equality}</equality>
+  <actuator>{gripper.actuator}</actuator>
+  <contact>{gripper.contact}</contact>
 </mujoco>"""
     return xml, assets
 

@@ -45,11 +45,18 @@ class WorldObject:
     mass: float
     parts: tuple[ConvexPart, ...]
     mesh: ObjectMesh | None
-    friction: float = 0.8
+    friction: float = 0.5
 
 
-OBJECT_NAMES = BUILTIN_OBJECTS
-"""Names accepted by :func:`world_object`."""
+def _physics_set() -> dict[str, object]:
+    from sim_stubs.physics import OBJECTS
+
+    return OBJECTS
+
+
+OBJECT_NAMES = tuple(BUILTIN_OBJECTS) + tuple(n for n in _physics_set() if n not in BUILTIN_OBJECTS)
+"""Names accepted by :func:`world_object`: the perception world's textured objects, then
+the physics object set's (drawn as their parts with a seeded texture)."""
 
 
 def _ring(radius_in: float, radius_out: float, z0: float, z1: float, count: int
@@ -66,7 +73,7 @@ def _ring(radius_in: float, radius_out: float, z0: float, z1: float, count: int
     return parts
 
 
-def _parts(name: str) -> tuple[tuple[ConvexPart, ...], float]:
+def _parts(name: str) -> tuple[tuple[ConvexPart, ...], float]:  # noqa: C901
     """Convex parts and mass (kg) approximating the built-in mesh ``name``."""
     if name == "box":
         return (ConvexPart("box", (0.015, 0.060, 0.030), (0.0, 0.0, 0.030)),), 0.15
@@ -89,8 +96,15 @@ def _parts(name: str) -> tuple[tuple[ConvexPart, ...], float]:
 
 def world_object(name: str) -> WorldObject:
     """The world object called ``name`` (one of :data:`OBJECT_NAMES`)."""
-    parts, mass = _parts(name)
-    return WorldObject(name, mass, parts, builtin_object(name))
+    if name in BUILTIN_OBJECTS:
+        parts, mass = _parts(name)
+        return WorldObject(name, mass, parts, builtin_object(name))
+    phys = _physics_set().get(name)
+    if phys is None:
+        raise ValueError(f"unknown object '{name}' (known: {', '.join(OBJECT_NAMES)})")
+    own = tuple(ConvexPart(p.kind, tuple(p.size), tuple(p.pos), tuple(p.quat),  # type: ignore[attr-defined]
+                           tuple(map(tuple, p.vertices))) for p in phys.parts)  # type: ignore[attr-defined]
+    return WorldObject(name, float(phys.mass()), own, None, 0.5)  # type: ignore[attr-defined]
 
 
 def part_volume(part: ConvexPart) -> float:

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .arm import SHOULDER_HEIGHT, wrap
 from .config import WorldConfig
-from .mjcf import build_model
+from .mjcf import GRIPPER, build_model, hand_names
 
 CRASH_DEPTH = 0.001
 """m: a robot part this deep in the table or the object is a collision."""
@@ -38,8 +38,8 @@ TOUCH = 1e-4
 """m: a pad this close to the object touches it."""
 CHECK_EVERY = 5
 """Physics steps between two contact checks (10 ms at the default 2 ms step)."""
-SQUEEZE_TARGET = -0.02
-"""m: servo target of a squeezing finger (beyond closed, so the force limit decides)."""
+SQUEEZE_TARGET = 0.0
+"""m: half-opening target of squeezing fingers (closed: the force limit decides)."""
 
 # geom roles
 _OTHER, _TABLE, _FLOOR, _OBJECT, _ARM, _BASE, _PAD1, _PAD2, _HAND = range(9)
@@ -97,15 +97,18 @@ class World:
         m = self.model
         self._arm_q, self._arm_v = _joint_dofs(m, self.ARM_JOINTS)
         self._base_q, self._base_v = _joint_dofs(m, self.BASE_JOINTS)
-        self._finger_q, self._finger_v = _joint_dofs(m, ["finger1", "finger2"])
+        names = hand_names(GRIPPER)
+        self._finger_q, self._finger_v = _joint_dofs(m, list(names.joints))
         obj_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"object:{self.obj.name}")
         self._obj_q = int(m.jnt_qposadr[obj_joint])
         self._obj_body = int(m.jnt_bodyid[obj_joint])
-        self._grip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "grip")
+        self._grip = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+                      for a in names.actuators]
+        self._half_open = config.hand.max_opening / 2
         self._tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool")
         self._wrist_cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "wrist")
         self._roles = self._geom_roles()
-        self._pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("pad1", "pad2")]
+        self._pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names.pads]
         self._object_geoms = [int(i) for i in np.flatnonzero(self._roles == _OBJECT)]
         self._motor_chain = self._motors_of_bodies()
         self._geom_names = [m.geom(i).name for i in range(m.ngeom)]
@@ -114,8 +117,7 @@ class World:
         self._base = np.array(config.base_start, dtype=float)
         self._grip_target = config.hand.max_opening / 2
         self._write_robot(self._q, self._base, np.zeros(5), np.zeros(3))
-        self.data.qpos[self._finger_q] = self._grip_target
-        self.data.ctrl[self._grip] = self._grip_target
+        self._set_grip(self._grip_target)
         mujoco.mj_forward(m, self.data)
         if settle > 0:
             self.advance(settle, self._q, self._base, self._grip_target)
@@ -126,6 +128,7 @@ class World:
     def _geom_roles(self) -> NDArray[np.int64]:
         m = self.model
         roles = np.full(m.ngeom, _OTHER)
+        pads = hand_names(GRIPPER).pads
         for i in range(m.ngeom):
             name = m.geom(i).name
             if m.geom_contype[i] == 0 and m.geom_conaffinity[i] == 0:
@@ -138,11 +141,11 @@ class World:
                 roles[i] = _OBJECT
             elif name.startswith("base:"):
                 roles[i] = _BASE
-            elif name == "pad1":
+            elif name == pads[0]:
                 roles[i] = _PAD1
-            elif name == "pad2":
+            elif name == pads[1]:
                 roles[i] = _PAD2
-            elif name.startswith("finger") or name == "arm:palm":
+            elif name.startswith(f"{GRIPPER}/"):
                 roles[i] = _HAND
             elif name.startswith("arm:"):
                 roles[i] = _ARM
@@ -154,7 +157,7 @@ class World:
         m = self.model
         motor_of_joint = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n): i
                           for i, n in enumerate(self.ARM_JOINTS)}
-        for n in ("finger1", "finger2"):
+        for n in hand_names(GRIPPER).joints:
             motor_of_joint[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] = 5
         out: dict[int, list[tuple[int, int]]] = {}
         for body in range(m.nbody):
@@ -188,8 +191,7 @@ class World:
         dt = self.model.opt.timestep
         span = t_end - self.time
         steps = int(math.floor(span / dt + 1e-9))
-        self.data.ctrl[self._grip] = grip_target
-        self._grip_target = grip_target
+        self._set_grip(grip_target)
         collisions: dict[str, Collision] = {}
         if steps <= 0:
             return self._report(collisions)
@@ -209,6 +211,12 @@ class World:
         self._write_robot(self._q, self._base, qdot, bdot)
         mujoco.mj_forward(self.model, self.data)
         return self._report(collisions)
+
+    def _set_grip(self, half_opening: float) -> None:
+        """Aim the fingers at ``half_opening`` (m from the middle; ≤ 0 squeezes)."""
+        self._grip_target = half_opening
+        travel = min(max(self._half_open - half_opening, 0.0), self._half_open)
+        self.data.ctrl[self._grip] = travel
 
     def teleport(self, q: ArrayLike, base: ArrayLike) -> None:
         """Put the arm at ``q`` and base_link at ``base`` at once (no motion in between):
@@ -324,7 +332,7 @@ class World:
 
     def opening(self) -> float:
         """Real gap between the pads (m)."""
-        return float(self.data.qpos[self._finger_q].sum())
+        return float(2 * self._half_open - self.data.qpos[self._finger_q].sum())
 
     def held(self) -> bool:
         """Whether both pads hold the object."""

@@ -16,7 +16,6 @@ from sim_stubs.world.config import ARM_MOUNT, TableSpec, WorldConfig
 from .conftest import SMALL_TEXTURES, run_until, settled
 
 
-
 def _down_at(rho: float, z: float) -> np.ndarray:
     """Joints (rad) that put the tool at (rho, 0, z) in the arm frame, pointing straight
     down with its closing axis along −x (elbow up; two-link inverse kinematics)."""

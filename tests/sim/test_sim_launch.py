@@ -100,7 +100,8 @@ def test_launch_serves_the_drivers_the_camera_and_the_true_state(sim_robot, tmp_
 
 def test_bad_configurations_are_named():
     for config, word in ((SimConfig(object="anvil"), "anvil"), (SimConfig(robot="a/b"), "robot"),
-                         (SimConfig(time_scale=0.0), "time scale"), (SimConfig(ports="usb"), "ports")):
+                         (SimConfig(time_scale=0.0), "time scale"),
+                         (SimConfig(ports="usb"), "ports")):
         with pytest.raises(ValueError, match=word):
             launch(config)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from sim_stubs.katana import KatanaFirmware
 from sim_stubs.world.config import TableSpec, WorldConfig
@@ -15,7 +16,7 @@ from sim_stubs.world.emulators import make_base
 from sim_stubs.world.physics import World
 from sim_stubs.world.render import WorldRenderer
 
-from .conftest import FAST, SMALL_TEXTURES, run_until, settled
+from .conftest import FAST, SMALL_TEXTURES, run_until
 from .test_sim_arm import ABOVE, DESCENT, DOWN, _table_under
 
 
@@ -39,6 +40,16 @@ def test_the_world_builds_and_renders_headless():
     position, orientation = world.object_pose()
     assert position[2] == np.float64(position[2]) and abs(position[2] - 0.40) < 1e-3
     assert abs(np.linalg.norm(orientation) - 1.0) < 1e-9
+
+
+@pytest.mark.parametrize("name", ["can-46", "banana", "wedge", "mug"])
+def test_objects_of_the_physics_set_stand_on_the_table(name):
+    world = World(WorldConfig(obj=name, seed=1, texture_size=SMALL_TEXTURES), settle=0.5)
+    position, orientation = world.object_pose()
+    table = world.config.table
+    assert abs(position[2] - table.center[2]) < 0.005  # resting on the top, not fallen through
+    assert abs(position[0] - table.center[0]) < table.size[0] / 2
+    assert world.true_state(0.0)["objects"][0]["name"] == name
 
 
 def test_the_wrist_camera_sees_from_the_hand_at_its_calibrated_pose():
@@ -85,10 +96,10 @@ def test_the_base_follows_the_emulators_true_pose(rig):
         base.close()
 
 
-def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray, bool]:
     """The real driver moves the arm over the object, down around it and closes the
     gripper, on a firmware whose clock the test advances in fixed steps; the world's
-    positions (qpos) and the wrist image at the end."""
+    positions (qpos), the wrist image and whether the hand holds the object at the end."""
     clock = [0.0]
     firmware = KatanaFirmware(calibrated=True, clock=lambda: clock[0])
     from hardware.katana.arm import Katana
@@ -109,7 +120,7 @@ def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray]:
                 clock[0] += 0.02
                 coupling.sync()
         renderer.sync()
-        return world.data.qpos.copy(), renderer.wrist_image()
+        return world.data.qpos.copy(), renderer.wrist_image(), world.held()
     finally:
         renderer.close()
         driver.close()
@@ -117,17 +128,12 @@ def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_the_world_is_deterministic_for_a_seed():
-    first, image1 = _scripted_grasp(seed=3)
-    second, image2 = _scripted_grasp(seed=3)
+    first, image1, held = _scripted_grasp(seed=3)
+    second, image2, _ = _scripted_grasp(seed=3)
     assert np.array_equal(first, second)
     assert np.array_equal(image1, image2)
-    _, image3 = _scripted_grasp(seed=4)
+    _, image3, _ = _scripted_grasp(seed=4)
     assert not np.array_equal(image1, image3)  # another seed, other textures
     placed = [WorldConfig(seed=s).placement() for s in (3, 3, 4)]
     assert placed[0] == placed[1] != placed[2]
-    assert world_holds(first)
-
-
-def world_holds(qpos: np.ndarray) -> bool:
-    """The scripted grasp ended with the fingers on the 30 mm box (finger slides, m)."""
-    return 0.026 < float(qpos[-2] + qpos[-1]) < 0.031
+    assert held
