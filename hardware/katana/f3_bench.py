@@ -247,7 +247,10 @@ def bench_correct(
 def _summary(level: float, out: list[Trial]) -> dict:
     used = [t for t in out if t.refused is None]
     good = [t for t in used if t.after_m <= 0.005 and t.after_rad <= math.radians(2.0)]
-    med = lambda v: float(np.median(v)) if v else math.nan
+
+    def med(values: list[float]) -> float:
+        return float(np.median(values)) if values else math.nan
+
     return {
         "base_error_m": level,
         "base_error_deg": level * 100.0,
@@ -308,6 +311,17 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0) -> dict:
     }
 
 
+def _describe(best: dict | None, runner_ups: int) -> str:
+    """One line for a chosen stop pose (η, F, F3, its predicted 1σ in mm, mm, °)."""
+    if best is None:
+        return "none"
+    x, y, theta = best["eta"]
+    sigma = np.sqrt(np.diag(best["covariance"])) * [1000.0, 1000.0, 180.0 / math.pi]
+    return (f"η = ({x:.2f}, {y:.2f}, {math.degrees(theta):.0f}°) F = {best['F']:.2f} "
+            f"F3 = {best['F3']:.2f} σ = {sigma[0]:.1f}/{sigma[1]:.1f}/{sigma[2]:.1f} "
+            f"(mm/mm/°), {runner_ups} runner-ups")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m hardware.katana.f3_bench", description=__doc__.split("\n\n")[0]
@@ -334,21 +348,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f" ({out['found']} found)"
             )
             for c in out["choices"]:
-                b = c["best"]
-                where = (
-                    "none"
-                    if b is None
-                    else (
-                        f"η = ({b['eta'][0]:.2f}, {b['eta'][1]:.2f}, {math.degrees(b['eta'][2]):.0f}°)"
-                        f" F = {b['F']:.2f} F3 = {b['F3']:.2f} σ = "
-                        + "/".join(
-                            f"{math.sqrt(b['covariance'][i][i]) * (1000 if i < 2 else 180 / math.pi):.1f}"
-                            for i in range(3)
-                        )
-                        + f" (mm/mm/°), {len(c['runner_ups'])} runner-ups"
-                    )
-                )
-                print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): {where}")
+                print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): "
+                      f"{_describe(c['best'], len(c['runner_ups']))}")
         return 0
     rows = bench_correct(trials=args.trials, views=args.views, obj=args.object, seed=args.seed)
     if args.json:
