@@ -1,4 +1,4 @@
-"""Two-finger grasp planning on an imperfect oriented-point model (METHOD.md).
+"""Two-finger grasp planning on an imperfect oriented-point model (docs/method.md).
 
 An oriented cloud (points with outward normals, metres, the cloud's frame, gravity −z by
 default) goes in; ranked grasps come out, each a 4×4 pose (origin midway between the pads,

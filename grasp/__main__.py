@@ -1,4 +1,4 @@
-"""``python -m grasp plan CLOUD.ply``: plan grasps on an oriented cloud (INTERFACES.md).
+"""``python -m grasp plan CLOUD.ply``: plan grasps on an oriented cloud (docs/method.md).
 
 Exit 0 with at least one grasp, 1 when the cloud is valid but no grasp is feasible (the
 JSON still printed, with the reason), 2 for invalid input or arguments (one line on stderr).
@@ -12,13 +12,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from grasp.cliutil import OneLineParser, fail, finite_float, float_list
+from common.cli import OneLineParser, fail, finite_float, float_list
 from grasp.cloud import CloudError
 from grasp.config import ConfigError, load_config
 from grasp.planner import PlanResult, plan
 from grasp.ply import read_ply
 
 PROG = "python -m grasp"
+MIN_GRAVITY = 1e-6
+"""Shortest --gravity accepted: a vector shorter than this is a typing slip, not a direction."""
 
 
 def _parser() -> OneLineParser:
@@ -69,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.top < 1:
         fail(PROG, "--top must be at least 1")
-    if not np.any(np.asarray(args.gravity)):
-        fail(PROG, "--gravity must not be the zero vector")
+    if np.linalg.norm(args.gravity) < MIN_GRAVITY:
+        fail(PROG, f"--gravity must be a direction of length at least {MIN_GRAVITY:g}, got "
+                   f"{','.join(f'{v:g}' for v in args.gravity)}")
     try:
         config = load_config(args.config)
         if args.voxel_size is not None:
@@ -80,11 +83,16 @@ def main(argv: list[str] | None = None) -> int:
         fail(PROG, str(exc))
     reach = None
     if args.arm_base is not None:
-        from hardware.katana.reach import KatanaReach, base_pose
+        from grasp.entry import katana_reach
 
-        reach = KatanaReach(base_pose(*args.arm_base))
-    result = plan(cloud, config, gravity=args.gravity, table=args.table, top=args.top,
-                  reach=reach, exhaustive=args.exhaustive)
+        reach = katana_reach(args.arm_base)
+    try:
+        result = plan(cloud, config, gravity=args.gravity, table=args.table, top=args.top,
+                      reach=reach, exhaustive=args.exhaustive)
+    except CloudError as exc:
+        fail(PROG, str(exc))
+    for note in result.notes:
+        print(f"{PROG}: note: {note}", file=sys.stderr)
     if args.render:
         from grasp.render import render_plan
 

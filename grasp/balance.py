@@ -1,4 +1,4 @@
-"""F2, the gravity-balance term (METHOD.md §3, paper eqs. 3–4).
+"""F2, the gravity-balance term (docs/method.md §3, paper eqs. 3–4).
 
 The grasp axis is the line through the grasp origin along x; since the origin lies on the
 line through P1 along x, the axis, and so F2, depend on P1 alone, not on the rotation.

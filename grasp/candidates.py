@@ -1,4 +1,4 @@
-"""Grasp candidates with their contact term F1 (METHOD.md §3).
+"""Grasp candidates with their contact term F1 (docs/method.md §3).
 
 A candidate is a *frame* (a contact voxel P1 with closing axis x and the θ = 0 references
 z0, y0 of :mod:`grasp.frames`) and a rotation θ of the approach about x. Without an arm

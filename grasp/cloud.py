@@ -4,7 +4,7 @@ Conventions
 -----------
 - ``points``: N×3 positions in metres, in the cloud's own frame (REP-103 axes; gravity is
   −z unless the caller says otherwise).
-- ``normals``: N×3 unit vectors pointing *out of* the object (METHOD.md §1).
+- ``normals``: N×3 unit vectors pointing *out of* the object (docs/method.md §1).
 
 A cloud that reaches the planner is always valid: finite, matching shapes, normals of
 non-zero length (stored normalised) and at least ``min_points`` points. Every violation

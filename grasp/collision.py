@@ -1,4 +1,4 @@
-"""Hand collision (METHOD.md §6): fingers and palm at the grasp and along the approach.
+"""Hand collision (docs/method.md §6): fingers and palm at the grasp and along the approach.
 
 In the grasp frame (origin between the pads, x closing, z approach) with planned width w,
 approach opening W, margin m and contact threshold δ, a solid voxel centre collides when it

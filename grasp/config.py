@@ -1,4 +1,4 @@
-"""Planner and hand parameters: one frozen configuration, defaults from METHOD.md §3 and §6.
+"""Planner and hand parameters: one frozen configuration, defaults from docs/method.md §3 and §6.
 
 Every length is in metres and every angle in radians, in code and in the TOML file alike.
 A TOML file may set any subset::
@@ -29,9 +29,21 @@ class ConfigError(ValueError):
     """A configuration value or file is invalid; the message names the key."""
 
 
+MIN_ROTATION_STEP = math.radians(1.0)
+"""Finest approach rotation step (rad): 360 rotations per contact at most."""
+
+
+def _check_number(key: str, value: Any, optional: bool = False) -> None:
+    """A real number (bool is not one: TOML's ``true`` must not read as 1 m)."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{key} must be a number, got {type(value).__name__} {value!r}")
+
+
 @dataclass(frozen=True)
 class HandGeometry:
-    """The parallel two-finger hand of METHOD.md §6, in its grasp frame (§5).
+    """The parallel two-finger hand of docs/method.md §6, in its grasp frame (§5).
 
     Each finger is a box ``finger_thickness`` (x) × ``pad_width`` (y) × ``pad_length`` (z)
     centred on its pad centre; the palm spans ``palm_width`` along x, ``pad_width`` along y
@@ -60,7 +72,7 @@ class HandGeometry:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Voxel model, scoring and search parameters (METHOD.md §2, §3)."""
+    """Voxel model, scoring and search parameters (docs/method.md §2, §3)."""
 
     voxel_size: float = 0.007
     thinning_diameter: float = 0.005
@@ -85,6 +97,15 @@ class PlannerConfig:
     hand: HandGeometry = field(default_factory=HandGeometry)
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name != "hand":
+                _check_number(f"planner.{f.name}", getattr(self, f.name),
+                              optional=f.name == "collision_margin")
+        if not isinstance(self.hand, HandGeometry):
+            raise ConfigError(f"hand must be a HandGeometry, got {type(self.hand).__name__}")
+        for f in fields(HandGeometry):
+            _check_number(f"hand.{f.name}", getattr(self.hand, f.name),
+                          optional=f.name == "approach_margin")
         positive = (
             "voxel_size", "thinning_diameter", "thinning_half_length", "contact_threshold",
             "s0_fraction", "moment_gain", "rotation_step", "opposition_angle",
@@ -100,6 +121,10 @@ class PlannerConfig:
                 raise ConfigError(f"planner.{name} must be a number ≥ 0, got {value!r}")
         if self.rotation_step > 2 * math.pi:
             raise ConfigError("planner.rotation_step must be at most 2π")
+        if self.rotation_step < MIN_ROTATION_STEP:
+            raise ConfigError(f"planner.rotation_step must be at least {MIN_ROTATION_STEP:.4g} rad "
+                              f"(1°, {round(2 * math.pi / MIN_ROTATION_STEP)} rotations), "
+                              f"got {self.rotation_step!r}")
         if self.opposition_angle >= math.pi / 2:
             raise ConfigError("planner.opposition_angle must be below π/2")
         if self.collision_margin is not None and not (
@@ -132,7 +157,10 @@ class PlannerConfig:
         return max(1, int(round(2 * math.pi / self.rotation_step)))
 
 
-def _section(cls: type, values: dict[str, Any], where: str) -> dict[str, Any]:
+def _section(cls: type, values: Any, where: str) -> dict[str, Any]:
+    if not isinstance(values, dict):
+        raise ConfigError(f"[{where}] must be a table of keys, got {type(values).__name__} "
+                          f"{values!r}")
     known = {f.name for f in fields(cls)} - {"hand"}
     unknown = sorted(set(values) - known)
     if unknown:

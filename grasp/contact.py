@@ -1,4 +1,4 @@
-"""F1, the contact-area term (METHOD.md §3, paper eq. 2), vectorised over candidates.
+"""F1, the contact-area term (docs/method.md §3, paper eq. 2), vectorised over candidates.
 
 In the candidate frame with origin P1 (voxel centres as points, d = (c − P1)·x):
 the *footprint* is the voxels whose (y, z) lies within the pad rectangle; a footprint voxel

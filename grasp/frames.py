@@ -1,4 +1,4 @@
-"""Candidate frames (METHOD.md §3): closing axis from the contact normal, approach by angle.
+"""Candidate frames (docs/method.md §3): closing axis from the contact normal, approach by angle.
 
 For a surface voxel P1 with outward normal n, finger 1's pad closes along x = −n. The
 approach axis z turns in the pad plane (⊥ x) by the rotation angle θ about n, from θ = 0 at
@@ -38,7 +38,7 @@ def grasp_poses(
     p1: Array, x: Array, z0: Array, y0: Array, angle: Array, width: Array,
     near: Array | None = None, offset: Array | None = None,
 ) -> NDArray[np.float64]:
-    """4×4 grasp poses (METHOD.md §5): columns x, y, z, origin midway between the pads.
+    """4×4 grasp poses (docs/method.md §5): columns x, y, z, origin midway between the pads.
 
     Finger 1's pad face lies at ``near`` (≤ 0, m; default 0) along x from P1 and finger 2's
     ``width`` beyond it; the pad centres lie ``offset`` (m; default 0) along z from P1's

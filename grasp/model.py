@@ -1,4 +1,4 @@
-"""The voxel model of an oriented cloud (METHOD.md §2): thin, vote, carve."""
+"""The voxel model of an oriented cloud (docs/method.md §2): thin, vote, carve."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The grasp planner: oriented cloud in, ranked two-finger grasps out (METHOD.md §2–§6).
+"""The grasp planner: oriented cloud in, ranked two-finger grasps out (docs/method.md §2–§6).
 
 Pipeline: voxel model (thin, vote, carve) → candidates (every surface voxel as P1, every
 rotation step, or the arm-compatible rotations when the reach term constrains the approach)
@@ -23,6 +23,7 @@ from grasp.config import PlannerConfig
 from grasp.contact import Reject
 from grasp.frames import grasp_poses
 from grasp.model import VoxelModel, build_model
+from grasp.outliers import drop_far_clusters
 from grasp.reach import ReachTerm
 
 Array = NDArray[np.float64]
@@ -30,7 +31,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class Grasp:
-    """One ranked grasp. ``pose`` is the 4×4 grasp frame of METHOD.md §5 in the cloud frame."""
+    """One ranked grasp. ``pose`` is the 4×4 grasp frame of docs/method.md §5 in the cloud frame."""
 
     pose: Array
     width: float
@@ -64,6 +65,8 @@ class PlanResult:
     rejected: dict[str, int]
     reason: str | None
     timing: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    """What the planner did to the input (e.g. far outlier clusters dropped)."""
 
     def to_json(self) -> dict:
         return {
@@ -81,14 +84,42 @@ class PlanResult:
             "exhaustive": self.exhaustive,
             "rejected": self.rejected,
             "timing": self.timing,
+            "notes": list(self.notes),
         }
 
 
+MAX_COORDINATE = 1.0e4
+"""Largest |coordinate| (m) of a cloud: beyond it a cloud is not an object model in metres
+(and float64 no longer resolves millimetres)."""
+MAX_GRID_CELLS = 8_000_000
+"""Largest voxel grid (cells over the model's bounding box) the planner builds: a few MB."""
+
+
 def _unit_gravity(gravity: ArrayLike) -> Array:
-    g = np.asarray(gravity, dtype=np.float64).reshape(-1)
-    if g.shape != (3,) or not np.isfinite(g).all() or np.linalg.norm(g) < 1e-12:
+    try:
+        g = np.asarray(gravity, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise CloudError(f"gravity must be a finite, non-zero 3-vector, got {gravity!r}") from None
+    if g.shape != (3,) or not np.isfinite(g).all() or not np.any(g):
         raise CloudError(f"gravity must be a finite, non-zero 3-vector, got {gravity!r}")
+    g = g / np.abs(g).max()  # a tiny vector still has a direction
     return g / np.linalg.norm(g)
+
+
+def check_extent(cloud: OrientedCloud, voxel_size: float) -> None:
+    """Raise :class:`CloudError` when the cloud's coordinates or its voxel grid are out of
+    bounds (see ``MAX_COORDINATE``, ``MAX_GRID_CELLS``); the message names the limit."""
+    biggest = float(np.abs(cloud.points).max())
+    if biggest > MAX_COORDINATE:
+        raise CloudError(f"cloud coordinates reach {biggest:.3g} m, beyond ±{MAX_COORDINATE:g} m: "
+                         "not an object model in metres")
+    extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
+    cells = float(np.prod(np.floor(extent / voxel_size) + 3))
+    if cells > MAX_GRID_CELLS:
+        raise CloudError(
+            f"voxel size {voxel_size:g} m over the cloud's extent "
+            f"{' × '.join(f'{e:.3g}' for e in extent)} m needs {cells:.3g} grid cells, more "
+            f"than the limit {MAX_GRID_CELLS:.0e}: use a larger voxel size")
 
 
 def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: float,
@@ -154,6 +185,12 @@ def plan(
         raise CloudError(f"table height must be finite, got {table!r}")
     g = _unit_gravity(gravity)
     t_start = time.perf_counter()
+    biggest = float(np.abs(cloud.points).max())
+    if biggest > MAX_COORDINATE:
+        check_extent(cloud, config.voxel_size)
+    cloud, note = drop_far_clusters(cloud)
+    notes = (note,) if note else ()
+    check_extent(cloud, config.voxel_size)
     model = build_model(cloud, config, g)
     t_model = time.perf_counter()
 
@@ -161,7 +198,7 @@ def plan(
     if len(centres) == 0:
         return PlanResult(model=model, grasps=(), candidates=0, feasible=0, evaluated=0,
                           exhaustive=True, rejected={r.name.lower(): 0 for r in Reject if r},
-                          reason=_reason({}, 0, config),
+                          reason=_reason({}, 0, config), notes=notes,
                           timing={"total_s": time.perf_counter() - t_start, **model.timing})
     plane = reach.constraint if reach is not None else None
     frames, cand = make_candidates(centres, model.surface_normals, g, plane, config, table)
@@ -226,12 +263,13 @@ def plan(
         model=model, grasps=grasps, candidates=candidates, feasible=len(idx),
         evaluated=evaluated, exhaustive=complete, rejected=rejected,
         reason=None if grasps else _reason(rejected, candidates, config), timing=timing,
+        notes=notes,
     )
 
 
 @dataclass(frozen=True, eq=False)
 class _PoseMaker:
-    """Grasp poses (METHOD.md §5) of candidates by index."""
+    """Grasp poses (docs/method.md §5) of candidates by index."""
 
     centres: Array
     frames: Frames

@@ -1,4 +1,4 @@
-"""Reading and writing oriented clouds as PLY (INTERFACES.md: per-vertex x y z nx ny nz).
+"""Reading and writing oriented clouds as PLY (docs/method.md: per-vertex x y z nx ny nz).
 
 A small, strict reader of our own rather than Open3D's: Open3D returns an empty cloud for
 a file that is not PLY and silently drops missing normals, while the planner's contract
@@ -65,6 +65,9 @@ def _parse_header(raw: bytes, path: str) -> tuple[str, list[_Element], int]:
                 continue
             if len(words) != 3 or words[1] not in _TYPES:
                 raise CloudError(f"{path}: unsupported property '{line}'")
+            if any(words[2] == p for p, _ in elements[-1].props):
+                raise CloudError(f"{path}: PLY element '{elements[-1].name}' has property "
+                                 f"'{words[2]}' twice")
             elements[-1].props.append((words[2], _TYPES[words[1]]))
         else:
             raise CloudError(f"{path}: unexpected PLY header line '{line}'")
@@ -97,6 +100,10 @@ def read_ply(path: str | os.PathLike[str]) -> OrientedCloud:
         rows = text[skip : skip + vertex.count]
         if len(rows) < vertex.count:
             raise CloudError(f"{name}: PLY is truncated ({len(rows)} of {vertex.count} vertices)")
+        extra = [r for r in text[skip + vertex.count:] if r.strip()]
+        if vertex is elements[-1] and extra:
+            raise CloudError(f"{name}: PLY has {len(extra)} more rows than its {vertex.count} "
+                             "vertices (a wrong vertex count?)")
         try:
             table = np.array([r.split()[: len(names)] for r in rows], dtype=np.float64)
         except ValueError:
@@ -113,6 +120,10 @@ def read_ply(path: str | os.PathLike[str]) -> OrientedCloud:
         dtype = np.dtype([(p, endian + c) for p, c in vertex.props])
         if len(raw) < offset + vertex.count * dtype.itemsize:
             raise CloudError(f"{name}: PLY is truncated (fewer bytes than {vertex.count} vertices)")
+        rest = len(raw) - offset - vertex.count * dtype.itemsize
+        if vertex is elements[-1] and rest > 0:
+            raise CloudError(f"{name}: PLY has {rest} bytes after its {vertex.count} vertices "
+                             "(a wrong vertex count?)")
         data = np.frombuffer(raw, dtype=dtype, count=vertex.count, offset=offset)
         columns = {p: data[p].astype(np.float64) for p in names}
     points = np.column_stack([columns["x"], columns["y"], columns["z"]])

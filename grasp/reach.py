@@ -1,4 +1,4 @@
-"""F3, the arm's reach, as a term the planner takes from outside (METHOD.md §3, F3).
+"""F3, the arm's reach, as a term the planner takes from outside (docs/method.md §3, F3).
 
 The planner knows nothing of any arm. An arm contributes through this protocol:
 

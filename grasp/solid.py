@@ -1,4 +1,4 @@
-"""The object's volume by carving the exterior (METHOD.md §2.3).
+"""The object's volume by carving the exterior (docs/method.md §2.3).
 
 The surface voxels are placed in the grid of their bounding box, padded; the
 exterior is flood-filled (6-connected) from the padding; what the fill does not reach,

@@ -1,4 +1,4 @@
-"""Thinning the reconstructed shell to one layer (METHOD.md §2.1).
+"""Thinning the reconstructed shell to one layer (docs/method.md §2.1).
 
 Multi-view reconstruction gives a surface about 10 mm thick. The paper replaces the points
 inside a thin cylinder along each point's normal by their median, greedily. This is the

@@ -1,4 +1,4 @@
-"""Voting oriented points into surface voxels (METHOD.md §2.2).
+"""Voting oriented points into surface voxels (docs/method.md §2.2).
 
 The lattice is placed symmetrically about the points' bounding box (see
 :func:`lattice_origin`), so that a symmetric object gives a symmetric voxel model: the

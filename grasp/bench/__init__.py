@@ -1,4 +1,4 @@
-"""Benchmarks of the planner against the seed paper (METHOD.md §4): Table 1, Fig. 6/7,
+"""Benchmarks of the planner against the seed paper (docs/method.md §4): Table 1, Fig. 6/7,
 scaling with the number of voxels, peak memory on a large cloud.
 
 Times are medians (and minima) of repeated warm runs on one core (BLAS/OpenMP threads pinned to one
@@ -89,9 +89,9 @@ def table1(repeats: int = 7, noise: str = "none", seed: int = 0) -> list[dict]:
 
 
 def _paper_arm():
-    from hardware.katana.reach import KatanaReach, base_pose
+    from grasp.entry import katana_reach
 
-    return KatanaReach(base_pose(*PAPER_ARM_BASE))
+    return katana_reach(PAPER_ARM_BASE)
 
 
 def top_profile(result: PlanResult, gravity=(0.0, 0.0, -1.0), tilt_deg: float = 10.0

@@ -1,4 +1,4 @@
-"""``python -m grasp.bench table1|profile|scaling|memory [--json]`` (INTERFACES.md)."""
+"""``python -m grasp.bench table1|profile|scaling|memory [--json]`` (docs/method.md)."""
 
 from __future__ import annotations
 
@@ -47,17 +47,17 @@ def _demo(out: str) -> None:
     from pathlib import Path
 
     from grasp.bench import PAPER_ARM_BASE, TABLE
+    from grasp.entry import katana_reach
     from grasp.planner import plan
     from grasp.ply import write_ply
     from grasp.render import render_plan
     from grasp.shapes import SHAPES, make_shape
-    from hardware.katana.reach import KatanaReach, base_pose
 
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     rows = table1(3)
     _print_table1(rows)
-    reach = KatanaReach(base_pose(*PAPER_ARM_BASE))
+    reach = katana_reach(PAPER_ARM_BASE)
     for name in SHAPES:
         cloud = make_shape(name, noise="paper", seed=1)
         write_ply(folder / f"{name}.ply", cloud, comment=f"{name}, the paper's noise")

@@ -1,4 +1,4 @@
-"""The seed paper's test shapes as oriented clouds (METHOD.md §4), and its noise model.
+"""The seed paper's test shapes as oriented clouds (docs/method.md §4), and its noise model.
 
 Frame: the cloud's own, standing on the table z = 0, long side along y, centred on the z
 axis; normals point out of the object. Sizes (m): box 0.030 (x) × 0.120 (y) × 0.060 (z);
@@ -187,7 +187,7 @@ def paper_noise(
     position_sigma: float = 0.002, position_limit: float = 0.005,
     angle_sigma: float = np.radians(4.0), angle_limit: float = np.radians(10.0),
 ) -> tuple[Array, Array]:
-    """METHOD.md §4's reading of "2.5σ = 5 mm, 2.5σ = 10°", truncated at the limits.
+    """docs/method.md §4's reading of "2.5σ = 5 mm, 2.5σ = 10°", truncated at the limits.
 
     Each position coordinate gets N(0, σ) truncated at ±limit; each normal is turned about
     a random axis perpendicular to it by |N(0, σ_angle)| truncated at the angle limit.

@@ -1,4 +1,4 @@
-"""``python -m grasp.shapes NAME --out FILE.ply``: the seed paper's test shapes (INTERFACES.md)."""
+"""``python -m grasp.shapes NAME --out FILE.ply``: the seed paper's test shapes (docs/method.md)."""
 
 from __future__ import annotations
 

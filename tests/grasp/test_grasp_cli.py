@@ -83,7 +83,7 @@ def test_plan_no_feasible_grasp_is_exit_1_with_a_reason(tmp_path):
         (b"ply\nformat ascii 1.0\nelement vertex 12\nproperty float x\nproperty float y\n"
          b"property float z\nend_header\n" + b"0 0 0\n" * 12, (), "no normals"),
         (None, ("--gravity", "0,0"), "--gravity"),
-        (None, ("--gravity=0,0,0",), "zero vector"),
+        (None, ("--gravity=0,0,0",), "--gravity must be a direction"),
         (None, ("--voxel-size", "-1"), "voxel_size"),
         (None, ("--top", "0"), "--top"),
         (None, ("--table", "nan"), "finite"),
