@@ -19,7 +19,6 @@
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -184,16 +183,15 @@ def bench_node_state(seconds: float, read_latency: float = 0.0) -> dict[str, Any
     real arm's 40–55 ms encoder reads."""
     import zenoh
 
-    from sim_stubs.katana import KatanaEmulator, PtyServer
+    from hardware.nodekit.zenoh_config import loopback_config
 
     from .client import KatanaClient
-    from .keys import ArmKeys, session_config
+    from .keys import ArmKeys
     from .node import ArmNode, NodeConfig
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    emu = KatanaEmulator(calibrated=True, read_latency=read_latency)
     stamps: list[float] = []
     flag_ages: list[float] = []
 
@@ -203,9 +201,10 @@ def bench_node_state(seconds: float, read_latency: float = 0.0) -> dict[str, Any
         if age is not None:
             flag_ages.append(age)
 
-    with PtyServer(emu) as server, Katana.open(server.path) as arm:
-        a = zenoh.open(session_config(listen=[endpoint], multicast=False))
-        b = zenoh.open(session_config(connect=[endpoint], multicast=False))
+    flags = ("--read-latency", str(read_latency))
+    with emulator_process(*flags) as path, Katana.open(path) as arm:
+        a = zenoh.open(loopback_config(listen=[endpoint]))
+        b = zenoh.open(loopback_config(connect=[endpoint]))
         node = ArmNode(arm, a, NodeConfig("bench", rate=20.0, heartbeat_timeout=0))
         node.start()
         client = KatanaClient(b, "bench", heartbeat=False)
@@ -242,32 +241,57 @@ def bench_node_state_real_latency(seconds: float) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hardware.katana.bench", description=__doc__)
+    from common.cli import OneLineParser, bounded_float
+
+    ap = OneLineParser(prog="python -m hardware.katana.bench", description=__doc__)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--only",
+        action="append",
+        choices=("encoder_read", "ik", "node_state", "node_state_45ms_reads", "safety"),
+        help="run only these benchmarks (repeatable)",
+    )
     ap.add_argument("--reads", type=int, default=500)
     ap.add_argument("--poses", type=int, default=100_000)
-    ap.add_argument("--seconds", type=float, default=2.0, help="per node-state measurement")
+    ap.add_argument(
+        "--seconds", type=bounded_float(0, 60), default=2.0, help="per node-state measurement"
+    )
+    ap.add_argument("--moves", type=int, default=40, help="moves per line quality (safety)")
+    ap.add_argument("--stops", type=int, default=20, help="stops per line quality (safety)")
+    ap.add_argument(
+        "--read-timeout",
+        type=bounded_float(0, 5),
+        default=0.3,
+        help="driver reply timeout in the safety benchmark (s, KNI: 0.3)",
+    )
     args = ap.parse_args(argv)
+    benches = {
+        "encoder_read": lambda: bench_encoder_read(args.reads),
+        "ik": lambda: bench_ik(args.poses),
+        "node_state": lambda: bench_node_state(args.seconds),
+        "node_state_45ms_reads": lambda: bench_node_state_real_latency(args.seconds),
+        "safety": lambda: bench_safety(args.moves, args.stops, args.read_timeout),
+    }
     results = {}
-    for name, fn, arg in (
-        ("encoder_read", bench_encoder_read, args.reads),
-        ("ik", bench_ik, args.poses),
-        ("node_state", bench_node_state, args.seconds),
-        ("node_state_45ms_reads", bench_node_state_real_latency, args.seconds),
-    ):
+    for name, fn in benches.items():
+        if args.only and name not in args.only:
+            continue
         print(f"bench: {name} …", file=sys.stderr, flush=True)
-        results[name] = fn(arg)
+        results[name] = fn()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         for name, r in results.items():
-            print(
-                f"{name}: "
-                + ", ".join(
-                    f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
-                )
-            )
+            print(f"{name}: " + ", ".join(_fmt(k, v) for k, v in r.items()))
     return 0
+
+
+def _fmt(key: str, value: Any) -> str:
+    if isinstance(value, float):
+        return f"{key}={value:.4g}"
+    if isinstance(value, dict):
+        return f"{key}={{" + ", ".join(_fmt(k, v) for k, v in value.items()) + "}"
+    return f"{key}={value}"
 
 
 if __name__ == "__main__":

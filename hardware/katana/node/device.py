@@ -141,7 +141,7 @@ class DeviceLoop:
 
     def mark_lost(self, reason: str) -> None:
         """Declare the device lost (also called by command threads that met DeviceLost)."""
-        if self._lost.is_set():
+        if self._lost.is_set() or not self._running.is_set():
             return
         self._lost_reason = " ".join(reason.split())
         self._lost.set()
@@ -217,8 +217,8 @@ class DeviceLoop:
             self.arm.ping()
         except KatanaError as e:
             self._next_reopen = now + self._backoff
-            self._backoff = min(self._backoff * 2, BACKOFF_MAX)
             log.info("katana reopen failed (next try in %.1f s): %s", self._backoff, e)
+            self._backoff = min(self._backoff * 2, BACKOFF_MAX)
             return
         self._flags, self._failing_since = None, None
         self._lost.clear()

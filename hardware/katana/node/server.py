@@ -139,11 +139,11 @@ class ArmNode:
                 self._stop_arm(f"node shutting down during {active.command} {active.id}")
             except KatanaError as e:
                 log.error("could not stop the arm on shutdown: %s", e)
+        for pool in (self._motion_pool, self._stop_pool, self._misc_pool):
+            pool.close()  # running commands (the stopped one too) finish and reply
         self._running.clear()
         self.watchdog.close()
         self.device.close()
-        for pool in (self._motion_pool, self._stop_pool, self._misc_pool):
-            pool.close()
         self._token.undeclare()
         for ent in reversed(self._entities):
             try:
