@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import logging
 import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import serial
+
+from common.cli import OneLineParser, bounded_float, finite_float
 
 from .driver import Odometry, PioneerBase
 from .errors import BaseError, SpeedOutOfRange, Stalled
@@ -30,21 +32,7 @@ EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
 STOP_TIMEOUT = 5.0  # s to come to rest after a drive
 
 
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return v
-
-
-def _seconds(text: str) -> float:
-    v = _finite(text)
-    if not 0 <= v <= 3600:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 3600] s")
-    return v
+_seconds = bounded_float(0.0, 3600.0, low_open=False)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -52,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument(
         "--json", action="store_true", default=argparse.SUPPRESS, help="machine output"
     )
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m hardware.base", parents=[common], description="Drive a Pioneer base."
     )
     ap.add_argument("--port", required=True, help="serial URL (device, pty, socket://)")
@@ -63,12 +51,19 @@ def _parser() -> argparse.ArgumentParser:
         help="limits checked before connecting (default p3dx); the robot's own subclass "
         "gives the odometry conversion",
     )
-    ap.add_argument("--silence-timeout", type=_seconds, default=1.0, metavar="S")
+    ap.add_argument(
+        "--silence-timeout",
+        type=_seconds,
+        default=1.0,
+        metavar="S",
+        help="the base is lost after S s without a SIP (default 1)",
+    )
+    ap.add_argument("-v", "--verbose", action="store_true", help="log the link on stderr")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("info", parents=[common], help="name, class and subclass (SYNC2)")
     dr = sub.add_parser("drive", parents=[common], help="drive at V m/s, W rad/s for SECONDS")
-    dr.add_argument("v", type=_finite, metavar="V")
-    dr.add_argument("w", type=_finite, metavar="W")
+    dr.add_argument("v", type=finite_float, metavar="V")
+    dr.add_argument("w", type=finite_float, metavar="W")
     dr.add_argument("seconds", type=_seconds, metavar="SECONDS")
     sub.add_parser("odom", parents=[common], help="the odometry pose")
     sub.add_parser("stop", parents=[common], help="stop the base")
@@ -150,6 +145,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
     as_json = getattr(args, "json", False)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.CRITICAL,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
     model = load_model(args.model)
     if args.command == "drive":
         try:

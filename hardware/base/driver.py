@@ -433,8 +433,8 @@ class PioneerBase:
             if is_open and silent > self.silence_timeout:
                 with self._lock:
                     self._open = False
-                    self._error = f"base silent: no SIP for {silent:.1f} s; reconnecting"
-                log.warning("base: %s", self._error)
+                    self._error = f"base silent: no SIP for {silent:.1f} s"
+                log.warning("base: %s; reconnecting", self._error)
                 is_open = False
             if is_open and stale_send:
                 self._keepalive()

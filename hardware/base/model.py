@@ -9,8 +9,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .ekf import NOISE_FILE, MotionNoise
 from .errors import SpeedOutOfRange
+from .noise import NOISE_FILE, MotionNoise
 
 DEFAULT_SUBCLASS = "p3dx"
 

@@ -11,36 +11,23 @@ are emulated seconds after the first OPEN.
 
 from __future__ import annotations
 
-import argparse
 import math
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 
+from common.cli import OneLineParser, bounded_float
+
 from .emulator import Faults, PioneerEmulator
 from .models import MODELS, NO_DRIFT, DriftModel
 
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number ≥ 0")
-    return value
-
-
-def _scale(text: str) -> float:
-    value = _seconds(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError("--time-scale must be > 0")
-    return value
+_seconds = bounded_float(0.0, math.inf, low_open=False)
+_scale = bounded_float(0.0, 1e4)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m sim_stubs.base", description="Emulated Pioneer base (ARCOS)."
     )
     where = ap.add_mutually_exclusive_group(required=True)
@@ -55,7 +42,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--silence-at", type=_seconds, metavar="T")
     ap.add_argument("--silence-for", type=_seconds, metavar="D", help="default: for good")
     ap.add_argument(
-        "--corrupt-rate", type=_seconds, default=0.0, metavar="P", help="SIPs with a bad checksum"
+        "--corrupt-rate",
+        type=bounded_float(0.0, 1.0, low_open=False),
+        default=0.0,
+        metavar="P",
+        help="SIPs with a bad checksum",
     )
     args = ap.parse_args(argv)
     if (args.stall_at is None) != (args.stall_for is None):
@@ -64,8 +55,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error("--silence-for needs --silence-at")
     if args.tcp is not None and not 0 < args.tcp < 65536:
         ap.error(f"--tcp port {args.tcp} is outside 1..65535")
-    if args.corrupt_rate > 1:
-        ap.error("--corrupt-rate is a fraction in [0, 1]")
     faults = Faults(
         args.stall_at, args.stall_for or 0.0, args.silence_at, args.silence_for, args.corrupt_rate
     )

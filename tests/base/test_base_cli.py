@@ -1,0 +1,107 @@
+"""`python -m hardware.base` (INTERFACES.md) against the emulator, as processes: info,
+drive with --json, odom, stop, exits 0 / 1 / 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sim_stubs.base import Faults, PioneerEmulator
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.timeout(60)
+
+
+def run(*args: str, timeout: float = 30) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hardware.base", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture
+def emu():
+    e = PioneerEmulator(time_scale=5.0)
+    yield e
+    e.close()
+
+
+def test_info_drive_odom_stop(emu: PioneerEmulator) -> None:
+    port = emu.serve_pty()
+    r = run("--port", port, "info")
+    assert r.returncode == 0, r.stderr
+    assert "subclass: p3dx" in r.stdout
+    r = run("--port", port, "--json", "drive", "0.3", "0.2", "1.0")
+    assert r.returncode == 0, r.stderr
+    pose = json.loads(r.stdout.strip().splitlines()[-1])
+    assert {"x", "y", "theta"} <= set(pose) and pose["frame"] == "odom"
+    assert pose["x"] > 0.5
+    assert emu.velocity() == (0.0, 0.0)  # returned stopped
+    ox, oy, _ = emu.odometry_pose()
+    assert abs(pose["x"] - ox) < 0.002 and abs(pose["y"] - oy) < 0.002
+    r = run("--port", port, "odom", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout.splitlines()[-1])["x"] == pose["x"]
+    r = run("--port", port, "stop")
+    assert r.returncode == 0, r.stderr
+    assert not emu.session_open  # ENABLE 0 + CLOSE on the way out
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("drive", "2.5", "0", "1"),
+        ("drive", "0.1", "9", "1"),
+        ("drive", "nan", "0", "1"),
+        ("drive", "0.1", "0"),
+        ("drive", "0.1", "0", "-1"),
+        ("fly",),
+    ],
+)
+def test_bad_arguments_exit_2_nothing_sent(emu: PioneerEmulator, args: tuple[str, ...]) -> None:
+    port = emu.serve_pty()
+    r = run("--port", port, *args)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) <= 3 and "Traceback" not in r.stderr
+    assert emu.stats.packets == 0
+
+
+def test_device_errors_exit_1_in_one_line(tmp_path: Path) -> None:
+    r = run("--port", str(tmp_path / "no-such-tty"), "info")
+    assert r.returncode == 1
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    mute = PioneerEmulator(faults=Faults(silence_at=0.0, silence_for=None), time_scale=5.0)
+    try:
+        mute.feed(b"")  # silence counts from the first OPEN: open one, then it goes mute
+        port = mute.serve_pty()
+        r = run("--port", port, "--json", "drive", "0.2", "0", "3")
+        assert r.returncode in (0, 1)
+    finally:
+        mute.close()
+
+
+def test_stall_during_drive_exits_1() -> None:
+    e = PioneerEmulator(time_scale=5.0, faults=Faults(stall_at=1.0, stall_for=30.0))
+    try:
+        r = run("--port", e.serve_pty(), "drive", "0.2", "0", "2")
+        assert r.returncode == 1
+        assert "Stalled" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    finally:
+        e.close()
+
+
+def test_silence_exits_1_in_one_line() -> None:
+    e = PioneerEmulator(time_scale=5.0, faults=Faults(silence_at=1.0))
+    try:
+        r = run("--port", e.serve_pty(), "--silence-timeout", "0.5", "drive", "0.2", "0", "4")
+        assert r.returncode == 1, r.stdout
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "silent" in r.stderr or "SIP" in r.stderr
+    finally:
+        e.close()
