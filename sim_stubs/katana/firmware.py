@@ -90,6 +90,7 @@ class _Motor:
     crash_limit: int = CRASH_LIMIT
     crash_check: bool = False  # crash limits on (`A`)
     block: tuple[float, int] | None = None  # (true ticks, direction it blocks)
+    last_dir: int = -1  # direction of the last motion (+1: towards larger values)
     params: dict[int, bytes] = field(default_factory=dict)  # `S` blocks as last set
 
     def bounds(self) -> tuple[float, float]:
@@ -122,7 +123,10 @@ class _Motor:
         return None
 
     def halt(self, t: float) -> None:
-        self.pos = self.position(t)
+        here = self.position(t)
+        if self.motion is not None and here != self.motion.position(self.motion.t0):
+            self.last_dir = 1 if here > self.motion.position(self.motion.t0) else -1
+        self.pos = here
         self.motion = None
         self.kind = ""
 
@@ -229,8 +233,10 @@ class KatanaFirmware:
 
     def block_motor(self, index: int, encoder: int | None) -> None:
         """An obstacle: motor `index` (0-based) cannot move past reading `encoder` (ticks)
-        in its current direction of travel (towards `encoder` when it stands still); it
-        stops there and reports it as its position. None removes the block."""
+        in its current direction of travel (standing still: in the direction of
+        `encoder`, or of its last motion when it stands at `encoder`); it stops there and
+        reports it as its position (one already past it is held back to it). None removes
+        the block: a move it held up goes on to its target."""
         with self._lock:
             t = self._settled()
             mot = self._motor_at(index)
@@ -243,10 +249,12 @@ class KatanaFirmware:
                     mot.halt(t)
                     mot.msf = c.MSF_POLY_DONE
                 return
-            at, here = float(encoder) - mot.shift, mot.position(t)
-            v = mot.velocity(t)
-            d = (1 if v > 0 else -1) if v else (1 if at >= here else -1)
-            mot.block = ((max(at, here) if d > 0 else min(at, here)), d)
+            at, here, m = float(encoder) - mot.shift, mot.position(t), mot.motion
+            if m is not None and here != m.position(m.end_time):  # travelling
+                d = 1 if m.position(m.end_time) > here else -1
+            else:
+                d = mot.last_dir if at == here else (1 if at > here else -1)
+            mot.block = (at, d)  # a motor already past `at` is held back to it
 
     def crash_motor(self, index: int) -> None:
         """Motor `index` (0-based) collides now: msf 40, every motor stops, as the
