@@ -1,4 +1,4 @@
-"""The world's own model of the Katana 6M180 arm and its hand (docs/sim.md, "The arm").
+"""The world's own model of the Katana 6M180 arm (docs/sim.md, "The arm").
 
 Nothing here is shared with the drivers in ``hardware/``: the simulated world keeps its own
 copy of the published numbers, so that a wrong constant in a driver shows up as a pose

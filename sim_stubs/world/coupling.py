@@ -1,4 +1,5 @@
-"""The loop between the emulators and the physics (docs/sim.md, "Coupling").
+"""The loop between the emulators and the physics (docs/sim.md, "The hand and the gripper
+encoder", "Collisions").
 
 :meth:`Coupling.sync` reads the arm emulator's joint state and the base emulator's true
 pose at the arm emulator's clock, advances the world to that time and feeds the physics

@@ -1,5 +1,5 @@
 """The emulators the world follows, behind the in-process API it relies on (docs/sim.md,
-"Emulators").
+"Launching").
 
 The world needs from the arm emulator (``sim_stubs.katana.KatanaFirmware``):
 ``motor_encoders()``, ``joint_angles()`` (KNI convention, rad), ``block_motor(index,

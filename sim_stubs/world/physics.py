@@ -1,5 +1,5 @@
 """The world's physics: one MuJoCo model stepped from the robot's joint states, reporting
-what the hand and the arm touch (docs/sim.md, "Physics").
+what the hand and the arm touch (docs/sim.md, "Collisions", "Time and determinism").
 
 :class:`World` knows nothing about emulators: :meth:`World.advance` moves the kinematic
 robot (base pose, arm joints) linearly from the last inputs to new ones over the elapsed
