@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from common.cli import float_list
 from grasp.uncertainty import Stance, planar_pose
 
 F = NDArray[np.float64]
@@ -256,6 +257,8 @@ def _summary(level: float, out: list[Trial]) -> dict:
         "base_error_deg": level * 100.0,
         "trials": len(out),
         "refused": len(out) - len(used),
+        "refused_reasons": {r: sum(t.refused == r for t in out)
+                            for r in sorted({t.refused for t in out} - {None})},
         "before_mm": med([t.before_m * 1000 for t in out]),
         "before_deg": med([math.degrees(t.before_rad) for t in out]),
         "after_mm": med([t.after_m * 1000 for t in used]),
@@ -268,7 +271,8 @@ def _summary(level: float, out: list[Trial]) -> dict:
     }
 
 
-def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0) -> dict:
+def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
+                 start_sigma: tuple[float, float] = (0.01, math.radians(1.0))) -> dict:
     from grasp.planner import plan
     from grasp.stance import TableTop, pool_from_grasps, prepare_stances
     from hardware.katana.reach import KatanaStanceReach
@@ -286,7 +290,7 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0) -> dict:
         model_covariance=MODEL_COVARIANCE,
     )
     t2 = time.perf_counter()
-    predict = predictor()
+    predict = predictor(np.diag([start_sigma[0] ** 2] * 2 + [start_sigma[1] ** 2]))
     rng = np.random.default_rng(seed)
     choices = []
     t3 = time.perf_counter()
@@ -311,6 +315,11 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0) -> dict:
     }
 
 
+def _refusals(row: dict) -> str:
+    reasons = ", ".join(f"{n} {r}" for r, n in row["refused_reasons"].items())
+    return f"{row['refused']}" + (f" ({reasons})" if reasons else "")
+
+
 def _describe(best: dict | None, runner_ups: int) -> str:
     """One line for a chosen stop pose (η, F, F3, its predicted 1σ in mm, mm, °)."""
     if best is None:
@@ -332,12 +341,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--views", type=int, default=4, help="wrist views (2–6)")
     parser.add_argument("--object", default="box")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--start-sigma", default=(0.01, math.radians(1.0)),
+                        type=float_list(2, "--start-sigma"),
+                        help="stance: the base's 1σ at the drive start, POSITION_M,ANGLE_RAD "
+                             "(default 0.01,0.01745)")
     args = parser.parse_args(argv)
-    if not 2 <= args.views <= 6 or args.trials < 1:
-        print("error: --views must be 2–6 and --trials ≥ 1", file=sys.stderr)
+    if not 2 <= args.views <= 6 or args.trials < 1 or min(args.start_sigma) < 0:
+        print("error: --views must be 2–6, --trials ≥ 1, --start-sigma ≥ 0", file=sys.stderr)
         return 2
     if args.what == "stance":
-        out = bench_stance(obj=args.object, seed=args.seed)
+        out = bench_stance(obj=args.object, seed=args.seed, start_sigma=args.start_sigma)
         if args.json:
             print(json.dumps(out))
         else:
@@ -365,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"| {r['base_error_m'] * 100:.0f} cm / {r['base_error_deg']:.0f}° | {r['trials']} | "
             f"{r['before_mm']:.1f} mm, {r['before_deg']:.1f}° | {r['after_mm']:.2f} / "
             f"{r['after_max_mm']:.2f} mm, {r['after_deg']:.2f}° | {r['within_5mm_2deg']:.0%} | "
-            f"{r['feasible_without_replan']:.0%} | {r['refused']} | {r['register_s']:.3f} | "
+            f"{r['feasible_without_replan']:.0%} | {_refusals(r)} | {r['register_s']:.3f} | "
             f"{r['recheck_s']:.3f} |"
         )
     return 0
