@@ -188,7 +188,9 @@ class KatanaFirmware:
         self.replies = 0  # reply frames sent
         self.bad_frames = 0  # frames with a wrong CRC, and garbage bytes skipped
         self.motors = [
-            _Motor(j, float(j.park if calibrated else (j.encoder_min + j.encoder_max) // 2), calibrated)
+            _Motor(
+                j, float(j.park if calibrated else (j.encoder_min + j.encoder_max) // 2), calibrated
+            )
             for j in model.joints
         ]
         for m in self.motors:
@@ -297,11 +299,10 @@ class KatanaFirmware:
         """The whole state now, in one consistent read."""
         with self._lock:
             t = self._settled()
-            true = [m.position(t) for m in self.motors]
             return EmulatorState(
                 t,
                 tuple(m.reading(t) for m in self.motors),
-                np.array([m.spec.ros_angle(p) for m, p in zip(self.motors[:5], true[:5])]),
+                np.array([m.spec.ros_angle(m.position(t)) for m in self.motors[:5]]),
                 tuple(m.msf for m in self.motors),
                 tuple(m.calibrated for m in self.motors),
             )
