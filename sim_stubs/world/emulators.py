@@ -51,11 +51,12 @@ def make_katana(time_scale: float = 1.0, calibrated: bool = False) -> KatanaLike
 
 
 def make_base(time_scale: float = 1.0, seed: int = 0,
-              start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> BaseLike:
-    """The base emulator, in-process, with the odometry drift of ``seed``, placed at
-    ``start`` (x, y, θ in map)."""
+              start: tuple[float, float, float] = (0.0, 0.0, 0.0), drift: object = None
+              ) -> BaseLike:
+    """The base emulator, in-process, with the odometry drift of ``seed`` (its
+    ``DriftModel`` ``drift``, None: the default), placed at ``start`` (x, y, θ in map)."""
     from sim_stubs.base import PioneerEmulator
 
-    base = PioneerEmulator(seed=seed, time_scale=time_scale)
+    base = PioneerEmulator(seed=seed, time_scale=time_scale, drift=drift)  # type: ignore[arg-type]
     base.set_true_pose(*start)
     return base

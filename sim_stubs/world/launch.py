@@ -40,7 +40,9 @@ class SimConfig:
     ``tcp/127.0.0.1:7448``; None: a free loopback port); ``time_scale``: emulated seconds
     per wall second for both emulators and the physics; ``ports``: "pty" or "tcp" for the
     emulators; ``katana_calibrated``: start the arm as if calibrated; ``world``: the rest of
-    the world (table, base start, hand, camera), its object and seed replaced by the above.
+    the world (table, base start, hand, camera), its object and seed replaced by the above;
+    ``base_drift``: the base emulator's odometry drift (``sim_stubs.base.DriftModel``; None:
+    its default).
     """
 
     object: str = "box"
@@ -52,6 +54,7 @@ class SimConfig:
     ports: str = "pty"
     katana_calibrated: bool = False
     world: WorldConfig = field(default_factory=WorldConfig)
+    base_drift: Any = None
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -133,6 +136,12 @@ class SimRobot:
             Path(path).write_bytes(png)
         return png
 
+    def set_squeeze(self, newtons: float) -> None:
+        """Change each finger's force limit now (N, > 0): e.g. weaken the grip so that a
+        held object slips (fault tests)."""
+        with self.world.lock:
+            self.world.set_squeeze(newtons)
+
     def placement_error(self, target: ArrayLike) -> float:
         """Horizontal distance (m) from the object's true position to ``target`` (x, y[, z]
         in map): how far from the place target the object stands."""
@@ -167,7 +176,7 @@ def launch(config: SimConfig = SimConfig()) -> SimRobot:
     world_config = replace(config.world, obj=config.object, seed=config.seed)
     world = World(world_config)
     katana = make_katana(config.time_scale, calibrated=config.katana_calibrated)
-    base = make_base(config.time_scale, config.seed, world_config.base_start)
+    base = make_base(config.time_scale, config.seed, world_config.base_start, config.base_drift)
     endpoint, own = None, config.session is None
     try:
         if own:

@@ -218,6 +218,13 @@ class World:
         travel = min(max(self._half_open - half_opening, 0.0), self._half_open)
         self.data.ctrl[self._grip] = travel
 
+    def set_squeeze(self, newtons: float) -> None:
+        """Each finger's force limit (N, > 0) from now on."""
+        if not (math.isfinite(newtons) and newtons > 0):
+            raise ValueError(f"squeeze must be a positive force in N, got {newtons!r}")
+        for a in self._grip:
+            self.model.actuator_forcerange[a] = (-newtons, newtons)
+
     def teleport(self, q: ArrayLike, base: ArrayLike) -> None:
         """Put the arm at ``q`` and base_link at ``base`` at once (no motion in between):
         for the first state read from the emulators, or to catch up after a stall."""

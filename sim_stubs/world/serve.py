@@ -6,6 +6,10 @@
   error reply ``{"error": "<field>: <problem>"}``.
 - ``robot/<NAME>/sim/world``: reply JSON, the true state in ``map``
   (:meth:`sim_stubs.world.physics.World.true_state`).
+- ``robot/<NAME>/sim/picture``: request ``{"eye"?: [x, y, z], "target"?: [x, y, z] (map,
+  m; default the fixed overview viewpoint), "width"?, "height"? (px, default 800 × 600)}``;
+  reply a PNG of the world now (``image/png``), attachment ``{"stamp", "sim_time", "eye",
+  "target"}``.
 
 Queries are answered from a small worker pool, never on Zenoh's own threads.
 """
@@ -20,12 +24,13 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from hardware.nodekit.commands import query_payload, reply_json
-from hardware.nodekit.payload import BadRequest, decode_object, optional_id
+from hardware.nodekit.payload import BadRequest, decode_object, number, numbers, optional_id
 
-from .render import RenderThread, WorldRenderer, encode_png
+from .render import RenderThread, WorldRenderer, encode_png, overview_viewpoint
 
 log = logging.getLogger(__name__)
 _NAME_RE = re.compile(r"[A-Za-z0-9_\-]{1,64}")
@@ -48,6 +53,11 @@ def world_key(robot: str) -> str:
     return f"robot/{robot}/sim/world"
 
 
+def picture_key(robot: str) -> str:
+    """The world-picture key of ``robot``."""
+    return f"robot/{robot}/sim/picture"
+
+
 class WorldServer:
     """Serves the wrist camera and the true state of one world on ``session``.
     ``state`` returns the true-state payload; ``renders`` runs rendering jobs."""
@@ -61,6 +71,7 @@ class WorldServer:
         self._queryables = [
             session.declare_queryable(capture_key(robot), self._submit(self._capture)),
             session.declare_queryable(world_key(robot), self._submit(self._world)),
+            session.declare_queryable(picture_key(robot), self._submit(self._picture)),
         ]
 
     def _submit(self, handler: Callable[[zenoh.Query], None]) -> Callable[[zenoh.Query], None]:
@@ -98,6 +109,30 @@ class WorldServer:
                                 "sim_time": sim_time}
         if request_id is not None:
             meta["id"] = request_id
+        query.reply(query.key_expr, png, encoding=zenoh.Encoding.IMAGE_PNG,
+                    attachment=json.dumps(meta))
+        query.drop()
+
+    def _picture(self, query: zenoh.Query) -> None:
+        req = decode_object(query_payload(query))
+        eye = numbers(req, "eye", (3,), required=False)
+        target = numbers(req, "target", (3,), required=False)
+        width = int(number(req, "width", 16, 2048, default=800))  # type: ignore[arg-type]
+        height = int(number(req, "height", 16, 2048, default=600))  # type: ignore[arg-type]
+        if eye is not None and target is not None and np.linalg.norm(eye - target) < 1e-3:
+            raise BadRequest("target", "must differ from eye")
+
+        def shoot(r: WorldRenderer) -> tuple[bytes, float, float, list, list]:
+            stamp = time.time()
+            sim_time = r.sync()
+            e, t = overview_viewpoint(r.world)
+            e = e if eye is None else eye
+            t = t if target is None else target
+            return encode_png(r.picture(e, t, (width, height))), stamp, sim_time, list(e), list(t)
+
+        png, stamp, sim_time, e, t = self._renders.call(shoot)
+        meta = {"stamp": stamp, "sim_time": sim_time, "eye": [float(v) for v in e],
+                "target": [float(v) for v in t]}
         query.reply(query.key_expr, png, encoding=zenoh.Encoding.IMAGE_PNG,
                     attachment=json.dumps(meta))
         query.drop()

@@ -134,3 +134,23 @@ def test_driving_the_hand_into_the_table_crashes_the_shoulder(rig):
     assert stopped_at > lower[1] + 0.05  # it stopped on contact, far from its target
     run_until(coupling, settled(coupling, firmware))
     assert driver.read_joints()[1] == pytest.approx(stopped_at, abs=1e-4)
+
+
+@pytest.mark.parametrize("squeeze", [10.0, 0.02])
+def test_a_lifted_object_is_carried_or_slips_by_the_physics(rig, squeeze):
+    driver, firmware, world, coupling = _close_gripper(rig, _table_under(DOWN))
+    closed_on = driver.read_encoders()[5]
+    z0 = world.object_pose()[0][2]
+    with world.lock:
+        world.set_squeeze(squeeze)
+    driver.follow_trajectory(np.linspace(0.0, 4.0, len(DESCENT)), DESCENT[::-1], wait=False)
+    run_until(coupling, settled(coupling, firmware, rounds=40))
+    lifted = world.object_pose()[0][2] - z0
+    if squeeze > 1.0:
+        assert lifted == pytest.approx(0.08, abs=0.01) and world.held()
+        assert abs(driver.read_encoders()[5] - closed_on) < 400
+    else:  # too weak: the box stays on the table, the hand holds nothing
+        assert abs(lifted) < 0.005 and not world.held()
+    # either way the encoder reads where the fingers really are
+    assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
+    assert coupling.stats.crashes == 0
