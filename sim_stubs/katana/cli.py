@@ -38,8 +38,12 @@ def parser() -> argparse.ArgumentParser:
         description="Katana 6M180 emulator speaking the KNI serial protocol.",
     )
     where = ap.add_mutually_exclusive_group(required=True)
-    where.add_argument("--pty", action="store_true", help="serve on a pseudo-terminal (path on stdout)")
-    where.add_argument("--tcp", type=_int_in(0, 65535, "port"), metavar="PORT", help="serve on 127.0.0.1:PORT")
+    where.add_argument(
+        "--pty", action="store_true", help="serve on a pseudo-terminal (path on stdout)"
+    )
+    where.add_argument(
+        "--tcp", type=_int_in(0, 65535, "port"), metavar="PORT", help="serve on 127.0.0.1:PORT"
+    )
     ap.add_argument("--host", default="127.0.0.1", help="address for --tcp")
     ap.add_argument(
         "--time-scale", type=bounded_float(0.0, 1e6), default=1.0, help="emulated clock speed-up"
@@ -51,7 +55,9 @@ def parser() -> argparse.ArgumentParser:
         default=8.0,
         help="emulated seconds an all-motor calibration (C, 0, 4, ...) takes",
     )
-    ap.add_argument("--crash-motor", type=_int_in(1, NUM_MOTORS, "motor"), help="motor (1-based) that crashes")
+    ap.add_argument(
+        "--crash-motor", type=_int_in(1, NUM_MOTORS, "motor"), help="motor (1-based) that crashes"
+    )
     ap.add_argument(
         "--crash-after-move",
         type=seconds,
@@ -60,9 +66,14 @@ def parser() -> argparse.ArgumentParser:
         help="emulated seconds after the start of its next move",
     )
     ap.add_argument(
-        "--silence-after", type=_int_in(0, 2**31, "count"), metavar="N", help="answer N requests, then nothing"
+        "--silence-after",
+        type=_int_in(0, 2**31, "count"),
+        metavar="N",
+        help="answer N requests, then nothing",
     )
-    ap.add_argument("--corrupt-rate", type=rate, default=0.0, help="fraction of replies with a bad CRC")
+    ap.add_argument(
+        "--corrupt-rate", type=rate, default=0.0, help="fraction of replies with a bad CRC"
+    )
     ap.add_argument("--drop-rate", type=rate, default=0.0, help="fraction of replies never sent")
     ap.add_argument(
         "--refuse-style",

@@ -9,8 +9,14 @@ from __future__ import annotations
 
 import struct
 
-from .constants import ADDRESS, ERROR_FLAG, ERROR_TEXT_CHARS, ERROR_TEXT_FLAG, ERROR_TEXT_REQUEST
-from .constants import START
+from .constants import (
+    ADDRESS,
+    ERROR_FLAG,
+    ERROR_TEXT_CHARS,
+    ERROR_TEXT_FLAG,
+    ERROR_TEXT_REQUEST,
+    START,
+)
 
 PARTIAL_FRAME_TIMEOUT = 0.05  # s (real) before a half-received frame is discarded
 
@@ -106,6 +112,8 @@ class FrameParser:
 
     def _skip(self) -> bytes:
         self.bad += 1
-        nxt = min((i for i in (self._buf.find(START, 1), self._buf.find(0, 1)) if i > 0), default=-1)
+        nxt = min(
+            (i for i in (self._buf.find(START, 1), self._buf.find(0, 1)) if i > 0), default=-1
+        )
         del self._buf[: nxt if nxt > 0 else len(self._buf)]
         return b""

@@ -6,8 +6,8 @@ from __future__ import annotations
 import struct
 
 from .constants import ERROR_FLAG
-from .framing import crc16_arc
 from .firmware import KatanaFirmware
+from .framing import crc16_arc
 
 
 class ManualClock:

@@ -64,7 +64,9 @@ class Linear:
         return 1 if self.target >= self.start else -1
 
     def position(self, t: float | np.ndarray) -> float | np.ndarray:
-        run = np.clip((np.asarray(t, dtype=float) - self.t0) * self.speed, 0.0, abs(self.target - self.start))
+        run = np.clip(
+            (np.asarray(t, dtype=float) - self.t0) * self.speed, 0.0, abs(self.target - self.start)
+        )
         out = self.start + self.direction * run
         return float(out) if np.ndim(out) == 0 else out
 

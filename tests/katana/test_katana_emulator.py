@@ -195,7 +195,9 @@ def test_faults_are_seeded() -> None:
         out = []
         for _ in range(200):
             raw = f.respond(b"Z")
-            out.append("lost" if raw is None else "ok" if raw == bytes.fromhex("7a e3 81") else "bad")
+            out.append(
+                "lost" if raw is None else "ok" if raw == bytes.fromhex("7a e3 81") else "bad"
+            )
         return out
 
     a = pattern(3)

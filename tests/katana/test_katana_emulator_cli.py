@@ -65,8 +65,20 @@ def exchange(sock: socket.socket, payload: bytes, size: int) -> bytes | None:
 
 
 def test_tcp_port_0_and_the_crash_flags() -> None:
-    with emulator("--tcp", "0", "--calibrated", "--time-scale", "25", "--crash-motor", "2",
-                  "--crash-after-move", "0.2") as url, connect(url) as sock:
+    with (
+        emulator(
+            "--tcp",
+            "0",
+            "--calibrated",
+            "--time-scale",
+            "25",
+            "--crash-motor",
+            "2",
+            "--crash-after-move",
+            "0.2",
+        ) as url,
+        connect(url) as sock,
+    ):
         assert url.startswith("socket://127.0.0.1:")
         assert check(exchange(sock, set_motor(2, 24, -20000), 5)) == b"c\x01\x02"
         deadline = time.monotonic() + 5.0
@@ -96,7 +108,9 @@ def test_corrupt_and_drop_rates() -> None:
 
 def pattern(*flags: str) -> str:
     with emulator("--tcp", "0", *flags) as url, connect(url) as sock:
-        return "".join("." if r == Z_REPLY else "x" for r in (exchange(sock, b"Z", 3) for _ in range(40)))
+        return "".join(
+            "." if r == Z_REPLY else "x" for r in (exchange(sock, b"Z", 3) for _ in range(40))
+        )
 
 
 def test_seeded_faults_repeat() -> None:

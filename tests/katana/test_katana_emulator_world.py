@@ -12,7 +12,16 @@ import pytest
 import serial
 
 from sim_stubs.katana import KATANA_6M180, KatanaFirmware, request_frame
-from sim_stubs.katana.probe import ManualClock, ask, check, encoders, flags, motor, refused, set_motor
+from sim_stubs.katana.probe import (
+    ManualClock,
+    ask,
+    check,
+    encoders,
+    flags,
+    motor,
+    refused,
+    set_motor,
+)
 
 GRIPPER = 5  # 0-based index of the gripper motor
 
