@@ -91,6 +91,7 @@ class _Motor:
     crash_check: bool = False  # crash limits on (`A`)
     block: tuple[float, int] | None = None  # (true ticks, direction it blocks)
     last_dir: int = -1  # direction of the last motion (+1: towards larger values)
+    checked_since: float = 0.0  # when the crash check or the block last began (emulated s)
     params: dict[int, bytes] = field(default_factory=dict)  # `S` blocks as last set
 
     def bounds(self) -> tuple[float, float]:
@@ -256,7 +257,7 @@ class KatanaFirmware:
                 d = 1 if m.position(m.end_time) > here else -1
             else:
                 d = mot.last_dir if at == here else (1 if at > here else -1)
-            mot.block = (at, d)  # a motor already past `at` is held back to it
+            mot.block, mot.checked_since = (at, d), t  # one already past `at` is held back
 
     def crash_motor(self, index: int) -> None:
         """Motor `index` (0-based) collides now: msf 40, every motor stops, as the
@@ -351,11 +352,13 @@ class KatanaFirmware:
         lo, hi = mot.bounds()
         lo, hi = lo - mot.crash_limit, hi + mot.crash_limit
         if isinstance(m, Linear):
-            return m.time_at(hi if m.direction > 0 else lo)
-        ts = np.arange(m.t0, m.end_time + c.TICK, c.TICK)
-        pos = np.asarray(m.position(ts))
-        hit = np.flatnonzero((pos > hi) | (pos < lo))
-        return float(ts[hit[0]]) if hit.size else None
+            tc = m.time_at(hi if m.direction > 0 else lo)
+        else:
+            ts = np.arange(m.t0, m.end_time + c.TICK, c.TICK)
+            pos = np.asarray(m.position(ts))
+            hit = np.flatnonzero((pos > hi) | (pos < lo))
+            tc = float(ts[hit[0]]) if hit.size else None
+        return None if tc is None else max(tc, mot.checked_since)
 
     def _finish(self, mot: _Motor) -> None:
         assert mot.motion is not None
@@ -465,7 +468,10 @@ class KatanaFirmware:
 
     def _cmd_crash_limits(self, q: bytes, t: float) -> bytes:
         for sid in self._sids(q[1]):
-            self.motors[sid - 1].crash_check = q[2] != 0
+            m = self.motors[sid - 1]
+            if q[2] and not m.crash_check:
+                m.checked_since = t
+            m.crash_check = q[2] != 0
         return b"a\x01"
 
     def _cmd_parameters(self, q: bytes, t: float) -> bytes:

@@ -102,10 +102,14 @@ class Polynomial:
         return None
 
     def position(self, t: float | np.ndarray) -> float | np.ndarray:
-        if np.ndim(t):
-            return np.array([self.position(float(x)) for x in np.asarray(t)])
-        hit = self._locate(float(t))
-        return float(self.segments[-1].target) if hit is None else float(hit[0].position(hit[1]))
+        u = np.maximum((np.asarray(t, dtype=float) - self.t0) / TICK, 0.0)
+        out = np.full(u.shape, float(self.segments[-1].target))
+        start = 0.0
+        for seg in self.segments:
+            inside = (u >= start) & (u < start + seg.duration)
+            out[inside] = seg.position(u[inside] - start)
+            start += seg.duration
+        return float(out) if out.ndim == 0 else out
 
     def velocity(self, t: float) -> float:
         """Ticks per 10 ms."""

@@ -44,13 +44,14 @@ def emulator(*flags: str) -> Iterator[str]:
 @contextmanager
 def connect(url: str) -> Iterator[socket.socket]:
     host, port = url.removeprefix("socket://").split(":")
-    with socket.create_connection((host, int(port)), timeout=2.0) as sock:
-        sock.settimeout(0.3)
+    with socket.create_connection((host, int(port)), timeout=5.0) as sock:
         yield sock
 
 
-def exchange(sock: socket.socket, payload: bytes, size: int) -> bytes | None:
-    """One request; the raw reply of `size` bytes, None when nothing came in 0.3 s."""
+def exchange(sock: socket.socket, payload: bytes, size: int, wait: float = 5.0) -> bytes | None:
+    """One request; the raw reply of `size` bytes, None when nothing came within `wait` s
+    (short only where silence is expected)."""
+    sock.settimeout(wait)
     sock.sendall(request_frame(payload))
     out = b""
     try:
@@ -90,10 +91,11 @@ def test_tcp_port_0_and_the_crash_flags() -> None:
 def test_pty_and_silence_after() -> None:
     with emulator("--pty", "--silence-after", "2") as path:
         assert path.startswith("/dev/")
-        with serial.Serial(path, 57600, timeout=0.3) as tty:
+        with serial.Serial(path, 57600, timeout=5.0) as tty:
             for _ in range(2):
                 tty.write(request_frame(b"Z"))
                 assert tty.read(3) == Z_REPLY
+            tty.timeout = 0.3  # silence expected now
             tty.write(request_frame(b"Z"))
             assert tty.read(3) == b""
 
@@ -103,7 +105,7 @@ def test_corrupt_and_drop_rates() -> None:
         raw = exchange(sock, b"Z", 3)
         assert raw is not None and raw[:1] == b"z" and raw != Z_REPLY
     with emulator("--tcp", "0", "--drop-rate", "1") as url, connect(url) as sock:
-        assert exchange(sock, b"Z", 3) is None
+        assert exchange(sock, b"Z", 3, wait=0.3) is None
 
 
 def pattern(*flags: str) -> str:
@@ -122,7 +124,7 @@ def test_seeded_faults_repeat() -> None:
 
 def test_refuse_style_and_uncalibrated_start() -> None:
     with emulator("--tcp", "0", "--refuse-style", "error") as url, connect(url) as sock:
-        assert exchange(sock, set_motor(1, 24, 0), 5) == bytes.fromhex("c0 50 00")
+        assert exchange(sock, set_motor(1, 24, 0), 3) == bytes.fromhex("c0 50 00")
     with emulator("--tcp", "0") as url, connect(url) as sock:
         assert check(exchange(sock, set_motor(1, 24, 0), 5)) == b"c\x00\x00"
 

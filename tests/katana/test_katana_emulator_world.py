@@ -5,6 +5,7 @@ and its scale, and serving the firmware on a real pty and a TCP port from thread
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 import time
 
@@ -167,3 +168,28 @@ def test_the_world_reads_while_a_driver_talks() -> None:
         done.set()
         th.join(5.0)
     assert not errors and not th.is_alive()
+
+
+def test_a_crash_is_never_dated_before_its_cause() -> None:
+    f, clock = make()
+    f.block_motor(0, 25000)
+    ask(f, set_motor(1, 24, 20000))
+    ask(f, set_motor(2, 24, -20000))  # 10000 ticks: 0.56 s
+    clock.t = 0.5  # motor 1 pressed at 25000 since 0.28 s, its set point 4000 past it
+    ask(f, b"A\x01\x01")  # crash limits on now: it crashes now, not back at 0.32 s
+    assert flags(f)[:2] == (40, 8)
+    assert encoders(f)[:2] == (25000, -30000 + 50 * 180)  # motor 2 stopped at 0.5 s
+
+
+def test_a_polynomial_against_a_block_stalls_then_crashes() -> None:
+    f, clock = make()
+    ask(f, b"A\x04\x01")
+    f.block_motor(3, 29000)
+    seg = b"G\x04" + struct.pack(">6h", 25000, 100, 30000, -64 * 50, 0, 0)  # −50 per 10 ms
+    assert ask(f, seg)[1] == 1 and ask(f, b"\xc7\x01\x01")[1] == 1
+    clock.t = 0.1  # at the block after 0.2 s
+    assert motor(f, 4) == (16, 29500, -50)
+    clock.t = 0.3
+    assert motor(f, 4) == (16, 29000, 0)
+    clock.t = 0.4  # 800 ticks past the block at 0.36 s
+    assert motor(f, 4) == (40, 29000, 0)
