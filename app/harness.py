@@ -9,10 +9,12 @@ import socket
 import subprocess
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from behaviors.geometry import xyz_yaw
@@ -113,3 +115,83 @@ class DaemonThread:
 
 def client_session(endpoint: str) -> zenoh.Session:
     return zenoh.open(loopback_config(connect=(endpoint,)))
+
+
+BOX_AT = (0.32, 0.0, 0.05)  # where the supplied box model stands (map, m): within reach
+TARGET = (0.32, 0.0, 0.08)
+
+
+def box_model(at: tuple[float, float, float] = BOX_AT) -> dict:
+    """The paper's box as an oriented cloud standing at `at` (map): a pick's model."""
+    from grasp import make_shape
+
+    c = make_shape("box")
+    return {"points": (np.array(c.points) + at).round(5).tolist(),
+            "normals": np.array(c.normals).round(5).tolist()}
+
+
+class RobotUnderTest:
+    """A daemon, its emulated arm and a client, with the helpers the tests share."""
+
+    def __init__(self, tmp: Path, time_scale: float = 3.0) -> None:
+        self.name = f"r{uuid.uuid4().hex[:6]}"
+        self.endpoint = free_endpoint()
+        self.config = daemon_config(self.name, self.endpoint, tmp / "journal.sqlite")
+        self.daemon = DaemonThread(self.config)
+        self.arm = EmulatedArm(self.name, self.endpoint, time_scale)
+        self.session = client_session(self.endpoint)
+        from .client import TaskClient
+
+        self.client = TaskClient(self.session, self.name)
+        self.wait_mode("idle", 40.0)
+
+    def close(self) -> None:
+        self.session.close()
+        self.daemon.close()
+        self.arm.close()
+
+    def state(self) -> dict:
+        return self.client.state(timeout=3.0)
+
+    def wait_mode(self, mode: str, timeout: float = 20.0) -> dict:
+        return wait_until(lambda: (s := self.state())["mode"] == mode and s, timeout,
+                          f"mode {mode}")
+
+    def model(self) -> dict:
+        return box_model()
+
+    def pick(self, rid: str | None = None, **kw) -> tuple[bool, dict]:
+        kw.setdefault("model", self.model())
+        return self.client.pick(TARGET, kw.pop("place", None), rid=rid, **kw)
+
+    def status(self, task: str) -> dict:
+        ok, msg = self.client.status(task)
+        assert ok, msg
+        return msg
+
+    def wait_stage(self, task: str, stage: str, timeout: float = 60.0) -> dict:
+        def seen():
+            msg = self.status(task)
+            if msg["state"] in ("succeeded", "aborted", "canceled"):
+                raise AssertionError(f"task ended before stage {stage}: {msg}")
+            return msg["stage"] == stage and msg
+
+        return wait_until(seen, timeout, f"stage {stage}", period=0.01)
+
+    def wait_final(self, task: str, timeout: float = 60.0) -> dict:
+        return wait_until(lambda: (m := self.status(task))["state"] in
+                          ("succeeded", "aborted", "canceled") and m, timeout, "final state")
+
+    def arm_still(self, timeout: float = 10.0) -> None:
+        """Until the arm node reports, to the daemon, two samples 0.1 s apart with the
+        same encoders and not moving (the test's own session is a peer of the daemon
+        only, as the tablet would be: it does not see the arm's keys)."""
+        io = self.daemon.daemon.io
+
+        def still():
+            a = io.arm_state()
+            time.sleep(0.1)
+            b = io.arm_state()
+            return a and b and a["encoders"] == b["encoders"] and not b["moving"]
+
+        wait_until(still, timeout, "arm still")
