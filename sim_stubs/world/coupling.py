@@ -17,6 +17,7 @@ back into the arm emulator:
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -26,6 +27,8 @@ import numpy as np
 from . import arm
 from .emulators import BaseLike, KatanaLike
 from .physics import SQUEEZE_TARGET, Collision, StepReport, World
+
+log = logging.getLogger(__name__)
 
 OPEN_MARGIN = 200
 """ticks: the fingers closed this much beyond the encoder move the block after them."""
@@ -179,6 +182,7 @@ class CouplingThread:
                 self.coupling.sync()
                 self._stop.wait(max(0.0, self.period - (time.monotonic() - start)))
         except BaseException as exc:  # noqa: BLE001 - kept for close() and the world query
+            log.exception("the simulated world's physics thread stopped")
             self.error = exc
 
     def close(self) -> None:

@@ -154,3 +154,15 @@ def test_a_lifted_object_is_carried_or_slips_by_the_physics(rig, squeeze):
     # either way the encoder reads where the fingers really are
     assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
     assert coupling.stats.crashes == 0
+
+
+def test_a_finger_landing_on_the_object_crashes_the_arm(rig):
+    driver, firmware, world, coupling = rig(_table_under(DOWN, 0.022))  # box under a finger
+    driver.move_joints(ABOVE, wait=False)
+    run_until(coupling, settled(coupling, firmware))
+    assert coupling.stats.crashes == 0
+    driver.follow_trajectory(np.linspace(0.0, 4.0, len(DESCENT)), DESCENT, wait=False)
+    run_until(coupling, lambda: coupling.stats.crashes > 0, deadline=20.0)
+    run_until(coupling, lambda: 40 in driver.read_flags(), deadline=5.0)
+    assert any(c.other_geom.startswith("object") for c in coupling.stats.last_collisions)
+    assert not world.held()
