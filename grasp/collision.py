@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
+from grasp.hand import approach_opening, hand_boxes, lowest_point
 
 Array = NDArray[np.float64]
 _FIT = 0.0005
@@ -32,29 +33,12 @@ _FIT = 0.0005
 def below_table(
     poses: Array, width: Array, table: float, config: PlannerConfig
 ) -> NDArray[np.bool_]:
-    """True where some part of the hand (exact geometry, no margin) dips below the table.
-
-    Each part is a box with centre c and half-sizes h in the grasp frame; its lowest point
-    is at height c·r − h·|r| relative to the grasp origin, r being the z-components of the
-    frame's axes. The fingers come in mirrored pairs (±x): the lower one has −|c_x·r_x|.
-    """
+    """True where some part of the hand (exact geometry, no margin; the boxes of
+    :func:`grasp.hand.hand_boxes`, swept from the pregrasp) dips below the table."""
     hand = config.hand
-    t, hw, hl = hand.finger_thickness, 0.5 * hand.pad_width, 0.5 * hand.pad_length
-    reach, depth = hand.approach_distance, hand.palm_depth
-    rx, ry, rz = poses[:, 2, 0], poses[:, 2, 1], poses[:, 2, 2]
-    ax, ay, az = np.abs(rx), np.abs(ry), np.abs(rz)
-    half_open = 0.5 * (np.full_like(width, hand.max_opening) if hand.approach_margin is None
-                       else np.minimum(hand.max_opening, width + hand.approach_margin))
-    parts = (  # (|centre x|, centre z, half x, half z); every part has half y = pad_width/2
-        (0.5 * width + 0.5 * t, 0.0, 0.5 * t, hl),  # closed fingers at the grasp
-        (half_open + 0.5 * t, -0.5 * reach, 0.5 * t, hl + 0.5 * reach),  # open, swept
-        (0.0, -hl - 0.5 * (depth + reach), 0.5 * hand.palm_width, 0.5 * (depth + reach)),
-    )
-    lowest = np.full(len(poses), np.inf)
-    for cx, cz, hx, hz in parts:
-        low = -np.abs(cx * rx) + cz * rz - (hx * ax + hw * ay + hz * az)
-        lowest = np.minimum(lowest, low)
-    return poses[:, 2, 3] + lowest < table + config.table_clearance - 1e-12
+    boxes = hand_boxes(hand, width, opening=approach_opening(hand, width),
+                       approach=hand.approach_distance)
+    return lowest_point(poses, boxes) < table + config.table_clearance - 1e-12
 
 
 def hand_collides(
@@ -64,8 +48,9 @@ def hand_collides(
     """True where the hand at ``poses`` (C×4×4 grasp frames) hits the object's voxels
     (the table is :func:`below_table`'s).
 
-    All boxes share the slab |y| ≤ pad_width/2 + m and lie at z ≤ L/2 + m; the hand is
-    symmetric in x, so the boxes are tested on |x|. Poses go in chunks that keep the
+    The boxes are :func:`grasp.hand.hand_boxes`' (closed fingers, open fingers and palm
+    swept from the pregrasp), grown by the margin as the module docstring says. The hand
+    is symmetric in x, so the boxes are tested on |x|. Poses go in chunks that keep the
     pose × voxel arrays in cache.
     """
     hit = np.zeros(len(poses), dtype=bool)
@@ -73,13 +58,15 @@ def hand_collides(
         return hit
     hand, m = config.hand, config.margin
     recess = min(config.contact_threshold, m)
-    t, hl = hand.finger_thickness, 0.5 * hand.pad_length
-    y_lim, z_lim = 0.5 * hand.pad_width + m, hl + m
-    sweep_z = -(hl + hand.approach_distance + m)
-    palm_z = sweep_z - hand.palm_depth
-    palm_x = 0.5 * hand.palm_width + m
-    half_open = 0.5 * (np.full_like(width, hand.max_opening) if hand.approach_margin is None
-                       else np.minimum(hand.max_opening, width + hand.approach_margin))
+    boxes = {b.name: b for b in hand_boxes(hand, width, opening=approach_opening(hand, width),
+                                           approach=hand.approach_distance)}
+    closed, opened_box, palm = boxes["finger2"], boxes["open2"], boxes["palm"]
+    y_lim = closed.half[0, 1] + m
+    # the open pads' faces, never inside the voxels that set the width: a margin that
+    # reaches in past those would reject objects the open hand fits around
+    face = np.maximum(opened_box.lo[:, 0], 0.5 * width + _FIT)
+    inner = np.minimum(m, face - 0.5 * width - _FIT)
+    t = hand.finger_thickness
     solid_t = np.ascontiguousarray(solid.T)
     step = max(1, chunk_elements // max(1, len(solid)))
     for lo in range(0, len(poses), step):
@@ -88,17 +75,17 @@ def hand_collides(
         offset = np.einsum("ck,ckj->cj", origin, rot)[:, :, None]  # origin in hand axes
         local = (np.einsum("ckj,ks->cjs", rot, solid_t) - offset).astype(np.float32)  # C×3×S
         ax, z = np.abs(local[:, 0]), local[:, 2]
-        slab = (np.abs(local[:, 1]) <= y_lim) & (z <= z_lim)
-        gap = ax - 0.5 * width[sl, None]  # distance outside a closed pad face
-        # the open pads' faces, never inside the voxels that set the width: a margin that
-        # reaches in past those would reject objects the open hand fits around
-        face = np.maximum(half_open[sl], 0.5 * width[sl] + _FIT)
-        inner = np.minimum(m, face - 0.5 * width[sl] - _FIT)[:, None]
-        opened = ax - face[:, None]  # distance outside an open pad face
+        slab = np.abs(local[:, 1]) <= y_lim
+
+        def along_z(b, z=z, sl=sl):
+            return (z >= (b.lo[sl, 2] - m)[:, None]) & (z <= (b.hi[sl, 2] + m)[:, None])
+
         inside = (
-            ((gap >= recess) & (gap <= t + m) & (z >= -z_lim))  # closed fingers
-            | ((opened >= -inner) & (opened <= t + m) & (z >= sweep_z))  # open fingers
-            | ((ax <= palm_x) & (z <= -hl + m) & (z >= palm_z))  # palm, swept
+            ((ax >= (closed.lo[sl, 0] + recess)[:, None])
+             & (ax <= (closed.hi[sl, 0] + m)[:, None]) & along_z(closed))
+            | ((ax >= (face[sl] - inner[sl])[:, None]) & (ax <= (face[sl] + t + m)[:, None])
+               & along_z(opened_box))
+            | ((ax <= (palm.hi[sl, 0] + m)[:, None]) & along_z(palm))
         )
         hit[sl] |= (slab & inside).any(axis=1)
     return hit

@@ -3,7 +3,8 @@
 A stray cluster metres away from the object would make the voxel grid span both, and the
 memory of carving grow with that box instead of with the object. The points are binned in
 coarse cells (``cell`` m); occupied cells that touch (26-neighbourhood) form clusters; the
-largest cluster is the object, and so is any cluster with at least a fifth of its points.
+largest cluster is the object, and so is any cluster with at least a fifth of its points or
+within ``FAR`` of its bounding box.
 The rest are dropped and named in a note. Sparse throughout: cost and memory grow with the
 number of points, not with the distances between them.
 """
@@ -13,10 +14,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from grasp.cloud import OrientedCloud
+from grasp.cloud import MIN_POINTS, OrientedCloud
 
 CELL = 0.02
 """Coarse cell edge (m): gaps narrower than this do not split an object."""
+FAR = 0.25
+"""A cluster this far (m) from the object's bounding box is not part of it: beyond any
+object that fits in the hand (docs/method.md §0)."""
 
 
 def drop_far_clusters(cloud: OrientedCloud, cell: float = CELL
@@ -56,15 +60,19 @@ def drop_far_clusters(cloud: OrientedCloud, cell: float = CELL
 def _keep(cloud: OrientedCloud, label: NDArray[np.int64], count: int
           ) -> tuple[OrientedCloud, str | None]:
     sizes = np.bincount(label, minlength=count)
-    keep_label = sizes >= 0.2 * sizes.max()
+    main = label == int(np.argmax(sizes))
+    lo, hi = cloud.points[main].min(axis=0), cloud.points[main].max(axis=0)
+    gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - cloud.points, cloud.points - hi)),
+                         axis=1)
+    nearest = np.full(count, np.inf)
+    np.minimum.at(nearest, label, gap)
+    keep_label = (nearest <= FAR) | (sizes >= 0.2 * sizes.max())
     keep = keep_label[label]
     dropped = int((~keep).sum())
-    if dropped == 0:
+    if dropped == 0 or keep.sum() < MIN_POINTS:
         return cloud, None
-    main = cloud.points[keep]
-    far = cloud.points[~keep]
-    centre = np.median(main, axis=0)
-    distance = float(np.median(np.linalg.norm(far - centre, axis=1)))
+    centre = np.median(cloud.points[keep], axis=0)
+    distance = float(np.median(np.linalg.norm(cloud.points[~keep] - centre, axis=1)))
     note = (f"dropped {dropped} of {len(cloud)} points in {int((~keep_label).sum())} far "
             f"cluster(s) (median {distance:.3g} m from the object)")
     return cloud.cropped(keep), note

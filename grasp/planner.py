@@ -225,11 +225,8 @@ def plan(
         reject[alive[low]] = Reject.HAND_COLLIDES
         alive = alive[~low]
     t_table = time.perf_counter()
-    base = config.w1 * cand.f1[alive] + config.w2 * f2[alive]
-    m_alive = moment[cand.frame[alive]]
-    order = alive[np.lexsort((cand.angle[alive], cand.frame[alive], m_alive,
-                              -cand.contacts[alive], base))]
     bound = config.w1 * cand.f1 + config.w2 * f2  # F before F3: a lower bound of F
+    order = alive[_rank(alive, bound[alive], cand, moment)]
     search = _best_first(order, bound, pose_of, cand, moment, model.solid_centres, reach,
                          reject, config, top, batch, exhaustive)
     idx, poses, f3, evaluated, t_col, t_reach = search
@@ -337,12 +334,19 @@ def _best_first(
             lo, t_col, t_reach)
 
 
+def _ranking(idx: NDArray[np.int64], score: Array, cand: Candidates, moment: Array
+             ) -> tuple[Array, ...]:
+    """THE ranking key (docs/method.md, Ranking), most significant first: F, then more
+    contacts, smaller M, then frame and θ (deterministic)."""
+    return (score, -cand.contacts[idx], moment[cand.frame[idx]], cand.frame[idx],
+            cand.angle[idx])
+
+
 def _key(score: float, i: int, cand: Candidates, moment: Array) -> tuple:
-    """One candidate's ranking key, in the order :func:`_rank` sorts by."""
-    return (score, -cand.contacts[i], moment[cand.frame[i]], cand.frame[i], cand.angle[i])
+    """One candidate's ranking key (:func:`_ranking`), comparable as a tuple."""
+    return tuple(c[0] for c in _ranking(np.array([i]), np.array([score]), cand, moment))
 
 
 def _rank(idx: NDArray[np.int64], score: Array, cand: Candidates, moment: Array) -> NDArray:
-    """Positions into ``idx``, best first: F, then more contacts, smaller M, then frame, θ."""
-    return np.lexsort((cand.angle[idx], cand.frame[idx], moment[cand.frame[idx]],
-                       -cand.contacts[idx], score))
+    """Positions into ``idx``, best first by :func:`_ranking`."""
+    return np.lexsort(_ranking(idx, score, cand, moment)[::-1])

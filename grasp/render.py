@@ -17,7 +17,8 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from grasp.config import HandGeometry  # noqa: E402
-from grasp.planner import Grasp, PlanResult  # noqa: E402
+from grasp.hand import hand_boxes  # noqa: E402
+from grasp.planner import PlanResult  # noqa: E402
 
 _FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
 
@@ -29,20 +30,9 @@ def _box(lo: NDArray, hi: NDArray, pose: NDArray) -> list[NDArray]:
     return [world[list(f)] for f in _FACES]
 
 
-def hand_boxes(grasp: Grasp, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
-    """Fingers (closed at the grasp width) and palm in the grasp frame, no margins."""
-    return _boxes(grasp.width, hand)
-
-
 def _boxes(width: float, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
-    hw, hl, t = hand.pad_width / 2, hand.pad_length / 2, hand.finger_thickness
-    w = width / 2
-    px = hand.palm_width / 2
-    return [
-        (np.array([-w - t, -hw, -hl]), np.array([-w, hw, hl])),
-        (np.array([w, -hw, -hl]), np.array([w + t, hw, hl])),
-        (np.array([-px, -hw, -hl - hand.palm_depth]), np.array([px, hw, -hl])),
-    ]
+    """Fingers (closed at ``width``) and palm in the grasp frame: grasp.hand's boxes."""
+    return [(b.lo[0], b.hi[0]) for b in hand_boxes(hand, width)]
 
 
 def _voxel_faces(centres: NDArray, size: float) -> list[NDArray]:
@@ -76,7 +66,7 @@ def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int =
             pose = g.pose.copy()
             pose[:3, 3] *= mm
             polys = []
-            for blo, bhi in hand_boxes(g, hand):
+            for blo, bhi in _boxes(g.width, hand):
                 polys += _box(blo * mm, bhi * mm, pose)
             c = colours[i % len(colours)]
             ax.add_collection3d(Poly3DCollection(polys, facecolors=c, alpha=0.35 if i else 0.6,

@@ -3,10 +3,11 @@
 Both take the robot's oriented cloud (metres, the table z = ``table``, gravity −z) and the
 hand, and return one grasp (4×4 grasp frame of docs/method.md and the width) or None:
 
-- :func:`random_antipodal`: random contact points whose normal-line meets a surface facing
-  back within the opposition angle (an antipodal pair no wider than the opening), a random
-  approach ⊥ the closing axis from the upper half-space; the first sample whose hand stays
-  above the table and clear of the cloud's points wins;
+- :func:`random_antipodal`: a random contact point and a random approach ⊥ its normal
+  from the upper half-space; the pads close on the points between them, which must face
+  them within the opposition angle on both sides (an antipodal pair no wider than the
+  opening); the first sample whose hand stays above the table and clear of the cloud's
+  other points wins;
 - :func:`top_down_centroid`: straight down over the cloud's centroid, closing across its
   narrowest horizontal direction, as deep as the table and the object's top allow.
 
@@ -28,6 +29,11 @@ from grasp.reach import ReachTerm
 
 Array = NDArray[np.float64]
 COLLISION_CELL = 0.003
+NOISE_TRIM = 2.0
+"""Percent of the pads' points ignored at either end of the width (the cloud's noise)."""
+DEPTHS = (0.0, 0.010, 0.020)
+"""How far (m) the random sampler may draw the pads back along the approach from the
+contact, nearest first, to keep the fingertips above the table."""
 
 
 def _thin(points: Array, cell: float) -> Array:
@@ -80,9 +86,13 @@ def random_antipodal(cloud: OrientedCloud, config: PlannerConfig, *, table: floa
     """The first feasible random antipodal grasp (see the module docstring), or None.
 
     A sample: a random point's normal gives the closing axis x = −n; a random approach z
-    ⊥ x; the pads (centred on the point's line) close on the points in their rectangle, so
-    the width is the extent of those points along x; both sides' points (within the
-    contact threshold of either extreme) must face their pad within the opposition angle.
+    ⊥ x; the pads (centred on the point's line, or drawn back along the approach by up to
+    ``DEPTHS`` when that keeps the fingertips out of the table) close on the points in
+    their rectangle, so the width is the extent of those points along x, trimmed by
+    ``NOISE_TRIM`` % at either end against the cloud's noise; both sides' points (within
+    the contact threshold of either extreme) must face their pad within the opposition
+    angle. The points the pads squeeze are their contacts, not obstacles: the collision
+    test (no margin) runs on the others.
     """
     hand = config.hand
     points, normals = cloud.points, cloud.normals
@@ -96,23 +106,44 @@ def random_antipodal(cloud: OrientedCloud, config: PlannerConfig, *, table: floa
         if z is None:
             continue
         y = np.cross(z, x)
-        offset = points - points[i]
-        foot = ((np.abs(offset @ y) <= 0.5 * hand.pad_width)
-                & (np.abs(offset @ z) <= 0.5 * hand.pad_length))
-        d = offset[foot] @ x
-        lo, hi = float(d.min()), float(d.max())
-        width = hi - lo
-        if width > hand.max_opening or width <= 2 * delta:
-            continue
-        near, far = d <= lo + delta, d >= hi - delta
-        n1, n2 = normals[foot][near].sum(axis=0), normals[foot][far].sum(axis=0)
-        if (-n1 @ x < cos_opp * np.linalg.norm(n1)) or (n2 @ x < cos_opp * np.linalg.norm(n2)):
-            continue
-        origin = points[i] + 0.5 * (lo + hi) * x
-        pose = _frame(origin, x, z)
-        if _feasible(pose, width, obstacles, table, check, reach):
-            return pose, width
+        for depth in DEPTHS:
+            centre = points[i] - depth * z
+            found = _squeeze(points, normals, centre, x, y, z, hand, delta, cos_opp)
+            if found is None:
+                continue
+            lo, hi = found
+            width = hi - lo
+            origin = centre + 0.5 * (lo + hi) * x
+            pose = _frame(origin, x, z)
+            rel = obstacles - centre
+            pads = ((np.abs(rel @ y) <= 0.5 * hand.pad_width)
+                    & (np.abs(rel @ z) <= 0.5 * hand.pad_length))
+            if table is not None and below_table(pose[None], np.array([width]), table,
+                                                 check)[0]:
+                continue  # deeper: the fingertips come out of the table
+            if _feasible(pose, width, obstacles[~pads], table, check, reach):
+                return pose, width
+            break
     return None
+
+
+def _squeeze(points: Array, normals: Array, centre: Array, x: Array, y: Array, z: Array,
+             hand, delta: float, cos_opp: float) -> tuple[float, float] | None:
+    """(lo, hi) along x of the points between pads centred at ``centre``, or None."""
+    offset = points - centre
+    foot = (np.abs(offset @ y) <= 0.5 * hand.pad_width) & (np.abs(offset @ z)
+                                                           <= 0.5 * hand.pad_length)
+    d = offset[foot] @ x
+    if d.size < 10:
+        return None
+    lo, hi = (float(v) for v in np.percentile(d, [NOISE_TRIM, 100.0 - NOISE_TRIM]))
+    if hi - lo > hand.max_opening or hi - lo <= 2 * delta:
+        return None
+    near, far = d <= lo + delta, d >= hi - delta
+    n1, n2 = normals[foot][near].sum(axis=0), normals[foot][far].sum(axis=0)
+    if (-n1 @ x < cos_opp * np.linalg.norm(n1)) or (n2 @ x < cos_opp * np.linalg.norm(n2)):
+        return None
+    return lo, hi
 
 
 def top_down_centroid(cloud: OrientedCloud, config: PlannerConfig, *, table: float | None,

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp.config import HandGeometry
+from grasp.hand import hand_boxes, lowest_point
 from sim_stubs.physics.hand import finger_travel, hand_mjcf, hand_names
 from sim_stubs.physics.mjcf import scene_xml
 from sim_stubs.physics.objects import PhysObject, object_mjcf
@@ -166,16 +167,8 @@ class LiftScene:
         return False
 
     def _hand_lowest(self, pose: Array, opening: float) -> float:
-        """Lowest z (m) of the hand's boxes with the hand frame at ``pose``, open to ``opening``."""
-        h = self.hand
-        hl, hw, t = h.pad_length / 2, h.pad_width / 2, h.finger_thickness
-        boxes = [(np.array([s * (opening / 2 + t / 2), 0, 0]), np.array([t / 2, hw, hl]))
-                 for s in (-1, 1)]
-        boxes.append((np.array([0, 0, -hl - h.palm_depth / 2]),
-                      np.array([h.palm_width / 2, hw, h.palm_depth / 2])))
-        r = pose[:3, :3]
-        rz = r[2]
-        return float(min(pose[2, 3] + rz @ c - np.abs(rz) @ e for c, e in boxes))
+        """Lowest z (m) of the hand's boxes (grasp.hand's) at ``pose``, open to ``opening``."""
+        return float(lowest_point(pose[None], hand_boxes(self.hand, opening))[0])
 
     # --- the protocol -----------------------------------------------------------------------
     def lift(self, grasp_pose: ArrayLike, width: float) -> LiftOutcome:

@@ -87,10 +87,11 @@ def test_a_too_wide_object_gives_no_candidate():
 
 
 def _corner_heights(grasp, hand=CONFIG.hand):
-    from grasp.render import hand_boxes
+    from grasp.hand import hand_boxes
 
     z = []
-    for lo, hi in hand_boxes(grasp, hand):
+    for box in hand_boxes(hand, grasp.width):
+        lo, hi = box.lo[0], box.hi[0]
         for c in np.array(np.meshgrid(*zip(lo, hi, strict=True))).T.reshape(-1, 3):
             z.append((grasp.pose @ np.r_[c, 1.0])[2])
     return np.array(z)
