@@ -37,6 +37,7 @@ __all__ = [
     "planar_of",
     "planar_pose",
     "planar_poses",
+    "rotation_angle",
     "sigma_offsets",
     "to_approach_plane",
     "true_grasps_in_arm",
@@ -64,6 +65,13 @@ def planar_of(pose: ArrayLike) -> Array:
     """(x, y, θ) of a 4×4 pose: its position's x, y and the heading of its x axis (rad)."""
     t = np.asarray(pose, dtype=np.float64)
     return np.array([t[0, 3], t[1, 3], math.atan2(t[1, 0], t[0, 0])])
+
+
+def rotation_angle(rotation: ArrayLike) -> Array:
+    """Angle (rad, in [0, π]) of rotation matrices (…, 3, 3) (or the rotation block of
+    (…, 4, 4) poses)."""
+    r = np.asarray(rotation, dtype=np.float64)[..., :3, :3]
+    return np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
 
 
 def check_covariance(cov: ArrayLike, size: int, name: str) -> Array:

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from grasp.cloud import OrientedCloud
-from grasp.uncertainty import check_covariance, planar_of, planar_pose
+from grasp.uncertainty import check_covariance, planar_of, planar_pose, rotation_angle
 
 Array = NDArray[np.float64]
 
@@ -257,7 +257,7 @@ def _rival(pts: Array, source: o3d.geometry.PointCloud, target: o3d.geometry.Poi
             continue
         rel = np.linalg.inv(best) @ t
         shift = float(np.linalg.norm(rel[:3, :3] @ centre + rel[:3, 3] - centre))
-        angle = math.acos(min(1.0, max(-1.0, (np.trace(rel[:3, :3]) - 1) / 2)))
+        angle = float(rotation_angle(rel))
         if shift > opt.distinct_position or angle > opt.distinct_angle:
             return (f"another start fits as well ({f:.0%} vs {fitness:.0%}) "
                     f"{shift * 1000:.1f} mm / {math.degrees(angle):.1f}° away: the views "

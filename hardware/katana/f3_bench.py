@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.cli import float_list
-from grasp.uncertainty import Stance, planar_pose
+from grasp.uncertainty import Stance, planar_pose, rotation_angle
 
 F = NDArray[np.float64]
 TABLE_HEIGHT = 0.35
@@ -131,7 +131,7 @@ def hand_error(grasp: F, eta_used: F, eta_true: F, mount: F) -> tuple[float, flo
     cmd = np.linalg.inv(planar_pose(*eta_used) @ mount) @ grasp
     need = np.linalg.inv(planar_pose(*eta_true) @ mount) @ grasp
     rel = np.linalg.inv(need) @ cmd
-    angle = math.acos(min(1.0, max(-1.0, (np.trace(rel[:3, :3]) - 1) / 2)))
+    angle = float(rotation_angle(rel))
     return float(np.linalg.norm(rel[:3, 3])), angle
 
 

@@ -32,6 +32,7 @@ from grasp.reach import ApproachPlane
 from grasp.uncertainty import (
     Stance,
     planar_poses,
+    rotation_angle,
     sigma_offsets,
     to_approach_plane,
     true_grasps_in_arm,
@@ -244,7 +245,7 @@ def joint_corrections(
     nom = nominal[idx]
     dp = true[..., :3, 3] - nom[:, None, :3, 3]
     rel = np.einsum("kji,ksjl->ksil", nom[:, :3, :3], true[..., :3, :3])
-    angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
+    angle = rotation_angle(rel)
     pos_rms, ang_rms = zeros.copy(), zeros.copy()
     pos_rms[idx] = np.sqrt(weight * np.einsum("ksi,ksi->k", dp, dp))
     ang_rms[idx] = np.sqrt(weight * np.sum(angle**2, axis=1))
