@@ -72,3 +72,66 @@ def serve(path: str | Path, stop: threading.Event | None = None) -> int:
         pass
     session.close()
     return 0
+
+
+TABLET_QUERIES = ("robot/*/task/pick", "robot/*/task/cancel", "robot/*/task/status/*",
+                  "robot/*/estop")
+TABLET_READS = ("robot/*/state", "robot/*/task/status/*")
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
+
+
+def acl_config(listen: list[str], dictionary_file: str, robot_users: list[str],
+               tablet_users: list[str], tls: dict | None = None) -> dict:
+    """A router configuration (Zenoh's schema, as a dict to write as JSON/JSON5): default
+    deny; the robot's users (daemon, driver nodes) may do anything under robot/**; the
+    tablet's users may query the task interface and the e-stop and read state and task
+    status, nothing else; every link authenticates with user/password from
+    `dictionary_file` (lines user:password); `tls`: the transport/link/tls section for
+    mTLS (root_ca_certificate, listen_certificate, listen_private_key, enable_mtls)."""
+    cfg: dict = {
+        "mode": "router",
+        "listen": {"endpoints": listen},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_file}}},
+        "access_control": {
+            "enabled": True,
+            "default_permission": "deny",
+            "rules": [
+                {"id": "robot-all", "permission": "allow", "flows": ["ingress", "egress"],
+                 "messages": list(ALL_MESSAGES), "key_exprs": ["robot/**"]},
+                {"id": "tablet-ask", "permission": "allow", "flows": ["ingress"],
+                 "messages": ["query"], "key_exprs": list(TABLET_QUERIES)},
+                {"id": "tablet-answers", "permission": "allow", "flows": ["egress"],
+                 "messages": ["reply"], "key_exprs": list(TABLET_QUERIES)},
+                {"id": "tablet-subscribe", "permission": "allow", "flows": ["ingress"],
+                 "messages": ["declare_subscriber"], "key_exprs": list(TABLET_READS)},
+                {"id": "tablet-receive", "permission": "allow", "flows": ["egress"],
+                 "messages": ["put"], "key_exprs": list(TABLET_READS)},
+            ],
+            "subjects": [{"id": "robot", "usernames": robot_users},
+                         {"id": "tablet", "usernames": tablet_users}],
+            "policies": [
+                {"id": "robot", "rules": ["robot-all"], "subjects": ["robot"]},
+                {"id": "tablet", "rules": ["tablet-ask", "tablet-answers", "tablet-subscribe",
+                                           "tablet-receive"], "subjects": ["tablet"]},
+            ],
+        },
+    }
+    if tls is not None:
+        cfg["transport"]["link"] = {"tls": tls}
+    return cfg
+
+
+def client_config(connect: list[str], user: str | None, password: str | None,
+                  mode: str = "client") -> zenoh.Config:
+    """A session that reaches the robot through the router as `user` (None: no
+    credentials, which the router refuses)."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    if user is not None:
+        cfg.insert_json5("transport/auth/usrpwd", json.dumps({"user": user,
+                                                               "password": password}))
+    return cfg
