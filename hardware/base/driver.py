@@ -550,12 +550,23 @@ class PioneerBase:
             self._motion.v_mm = self._motion.w_deg = None
         self._command(codec.frame(Cmd.ESTOP))
 
-    def motors(self, on: bool) -> None:
-        """Enable (True) or disable the motors (ENABLE 1 / 0)."""
+    def motors(self, on: bool, confirm: float = 1.0) -> bool:
+        """Enable (True) or disable the motors (ENABLE 1 / 0); waits up to `confirm` s
+        for a SIP whose flags show it. Returns whether one did."""
         with self._lock:
             self._motion.motors = bool(on)
             self._motion.v_mm = self._motion.w_deg = None
         self._command(codec.command(Cmd.ENABLE, 1 if on else 0))
+        with self._cond:
+            seq = self._seq
+            return self._cond.wait_for(
+                lambda: (
+                    self._seq > seq + 1
+                    and self._sip is not None
+                    and self._sip.motors_enabled == bool(on)
+                ),
+                confirm,
+            )
 
     def reset_odometry(self) -> None:
         """SETO: the robot's counters restart at zero and so does the odom frame."""

@@ -1,0 +1,104 @@
+"""The base node's two watchdogs.
+
+- `CmdVelTimeout`: a velocity put on cmd_vel holds for `timeout` s (RosAria: 0.6 s);
+  when no new one comes the base is stopped, once per stream of commands.
+- `CommandWatchdog`: nodekit heartbeats bound to the client that issued the active
+  goto; that client's silence stops the base. Another client's beats never count.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from hardware.nodekit.watchdog import Heartbeats, Watchdog
+
+log = logging.getLogger(__name__)
+
+
+class CmdVelTimeout:
+    def __init__(self, timeout: float, on_timeout: Callable[[float], object]) -> None:
+        self.timeout = timeout
+        self._on_timeout = on_timeout
+        self._lock = threading.Lock()
+        self._last: float | None = None
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def fed(self) -> None:
+        """A cmd_vel arrived now."""
+        with self._lock:
+            self._last = time.monotonic()
+
+    def cancel(self) -> None:
+        """No velocity stream is active any more (stop, goto, e-stop)."""
+        with self._lock:
+            self._last = None
+
+    @property
+    def active(self) -> bool:
+        with self._lock:
+            return self._last is not None
+
+    def start(self) -> None:
+        self._running.set()
+        self._thread = threading.Thread(target=self._loop, daemon=True, name="base-cmd-vel")
+        self._thread.start()
+
+    def close(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def _loop(self) -> None:
+        period = min(0.05, self.timeout / 4)
+        while self._running.is_set():
+            time.sleep(period)
+            with self._lock:
+                last = self._last
+                expired = last is not None and time.monotonic() - last > self.timeout
+                if expired:
+                    self._last = None
+            if expired and last is not None:
+                try:
+                    self._on_timeout(time.monotonic() - last)
+                except Exception:  # noqa: BLE001 - keep watching
+                    log.exception("cmd_vel timeout action failed")
+
+
+class CommandWatchdog:
+    """Heartbeats of every client and the watchdog of the active goto."""
+
+    def __init__(self, timeout: float, on_silent: Callable[[str, float], object]) -> None:
+        self.timeout = timeout
+        self.heartbeats = Heartbeats()
+        self._dog = Watchdog(self.heartbeats, timeout, on_silent)
+
+    @property
+    def enabled(self) -> bool:
+        return self.timeout > 0
+
+    def start(self) -> None:
+        self._dog.start()
+
+    def close(self) -> None:
+        self._dog.close()
+
+    def on_heartbeat(self, raw: bytes) -> None:
+        self.heartbeats.on_sample(raw)
+
+    def link_alive(self, client: str | None) -> bool:
+        if not self.enabled:
+            return True
+        if client is None:
+            return False
+        return self.heartbeats.wait_fresh(client, self.timeout, self.timeout)
+
+    def bind(self, client: str | None) -> None:
+        if self.enabled and client is not None:
+            self._dog.bind(client)
+
+    def release(self, client: str | None) -> None:
+        self._dog.release(client)
