@@ -26,7 +26,7 @@ from .coupling import Coupling, CouplingThread
 from .emulators import BaseLike, KatanaLike, make_base, make_katana
 from .objects import OBJECT_NAMES
 from .physics import World
-from .render import RenderThread, encode_png, overview_viewpoint
+from .render import RenderThread, encode_png, object_viewpoint, overview_viewpoint
 from .serve import WorldServer, check_robot_name
 
 
@@ -120,15 +120,21 @@ class SimRobot:
         return state
 
     def picture(self, path: str | Path | None = None, eye: ArrayLike | None = None,
-                target: ArrayLike | None = None, size: tuple[int, int] = (800, 600)) -> bytes:
-        """PNG of the world now from ``eye`` looking at ``target`` (map, m; default the
-        fixed overview viewpoint); written to ``path`` when given."""
-        default_eye, default_target = overview_viewpoint(self.world)
-        e = default_eye if eye is None else np.asarray(eye, float)
-        t = default_target if target is None else np.asarray(target, float)
+                target: ArrayLike | None = None, size: tuple[int, int] = (800, 600),
+                focus: str = "overview") -> bytes:
+        """PNG of the world now from ``eye`` looking at ``target`` (map, m); by default from
+        the fixed overview viewpoint (``focus="overview"``) or close to the object
+        (``focus="object"``: the grasp, the place); written to ``path`` when given."""
+        if focus not in ("overview", "object"):
+            raise ValueError(f"focus must be 'overview' or 'object', got {focus!r}")
 
         def shoot(r: Any) -> bytes:
             r.sync()
+            with self.world.lock:
+                view = overview_viewpoint(r.world) if focus == "overview" else (
+                    object_viewpoint(r.world))
+            e = view[0] if eye is None else np.asarray(eye, float)
+            t = view[1] if target is None else np.asarray(target, float)
             return encode_png(r.picture(e, t, size))
 
         png = self._renders.call(shoot)

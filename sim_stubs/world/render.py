@@ -127,6 +127,20 @@ def overview_viewpoint(world: World) -> tuple[NDArray[np.float64], NDArray[np.fl
     return np.array([eye_xy[0], eye_xy[1], h + 1.0]), target
 
 
+def object_viewpoint(world: World, distance: float = 0.7
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """An eye ``distance`` m from the object, 35° above it, from the side of the robot's
+    base (turned 60° off the base → object line so the hand does not hide it), looking at
+    the object: for pictures of the grasp and the place (map, m)."""
+    position, _ = world.object_pose()
+    bx, by, _ = world.base_pose()
+    heading = np.arctan2(by - position[1], bx - position[0]) + np.radians(60.0)
+    elevation = np.radians(35.0)
+    offset = distance * np.array([np.cos(elevation) * np.cos(heading),
+                                  np.cos(elevation) * np.sin(heading), np.sin(elevation)])
+    return position + offset, position.copy()
+
+
 class RenderThread:
     """One thread that owns a :class:`WorldRenderer`; :meth:`call` runs a function on it
     there and waits for the result (at most ``timeout`` s)."""

@@ -7,7 +7,8 @@
 - ``robot/<NAME>/sim/world``: reply JSON, the true state in ``map``
   (:meth:`sim_stubs.world.physics.World.true_state`).
 - ``robot/<NAME>/sim/picture``: request ``{"eye"?: [x, y, z], "target"?: [x, y, z] (map,
-  m; default the fixed overview viewpoint), "width"?, "height"? (px, default 800 × 600)}``;
+  m; default the fixed overview viewpoint, or with ``"focus": "object"`` a close view of
+  the object), "width"?, "height"? (px, default 800 × 600)}``;
   reply a PNG of the world now (``image/png``), attachment ``{"stamp", "sim_time", "eye",
   "target"}``.
 
@@ -30,7 +31,13 @@ import zenoh
 from hardware.nodekit.commands import query_payload, reply_json
 from hardware.nodekit.payload import BadRequest, decode_object, number, numbers, optional_id
 
-from .render import RenderThread, WorldRenderer, encode_png, overview_viewpoint
+from .render import (
+    RenderThread,
+    WorldRenderer,
+    encode_png,
+    object_viewpoint,
+    overview_viewpoint,
+)
 
 log = logging.getLogger(__name__)
 _NAME_RE = re.compile(r"[A-Za-z0-9_\-]{1,64}")
@@ -119,13 +126,17 @@ class WorldServer:
         target = numbers(req, "target", (3,), required=False)
         width = int(number(req, "width", 16, 2048, default=800))  # type: ignore[arg-type]
         height = int(number(req, "height", 16, 2048, default=600))  # type: ignore[arg-type]
+        focus = req.get("focus", "overview")
+        if focus not in ("overview", "object"):
+            raise BadRequest("focus", f"must be 'overview' or 'object', got {focus!r:.40}")
         if eye is not None and target is not None and np.linalg.norm(eye - target) < 1e-3:
             raise BadRequest("target", "must differ from eye")
 
         def shoot(r: WorldRenderer) -> tuple[bytes, float, float, list, list]:
             stamp = time.time()
             sim_time = r.sync()
-            e, t = overview_viewpoint(r.world)
+            with r.world.lock:
+                e, t = (overview_viewpoint if focus == "overview" else object_viewpoint)(r.world)
             e = e if eye is None else eye
             t = t if target is None else target
             return encode_png(r.picture(e, t, (width, height))), stamp, sim_time, list(e), list(t)

@@ -91,7 +91,8 @@ def test_launch_serves_the_drivers_the_camera_and_the_true_state(sim_robot, tmp_
     bad = _get(session, "robot/simtest/camera/capture", json.dumps({"id": 7}))
     assert bad.err is not None and "id" in json.loads(bad.err.payload.to_bytes())["error"]
 
-    reply = _get(session, "robot/simtest/sim/picture", json.dumps({"width": 160, "height": 120})).ok
+    request = {"width": 160, "height": 120, "focus": "object"}
+    reply = _get(session, "robot/simtest/sim/picture", json.dumps(request)).ok
     small = cv2.imdecode(np.frombuffer(reply.payload.to_bytes(), np.uint8), cv2.IMREAD_COLOR)
     assert small.shape == (120, 160, 3) and len(json.loads(reply.attachment.to_bytes())["eye"]) == 3
     bad = _get(session, "robot/simtest/sim/picture", json.dumps({"eye": [1, 2]}))
