@@ -248,8 +248,9 @@ class Daemon:
         elif kind == "cancel":
             self._cancel(event[1], event[2])
         elif kind == "estop":
-            log.warning("e-stop %s", "engaged" if event[1] else "released",
-                        extra={"task": self.active.task if self.active else None})
+            log.log(logging.WARNING if event[1] else logging.INFO, "e-stop %s",
+                    "engaged" if event[1] else "released",
+                    extra={"task": self.active.task if self.active else None})
         elif kind == "alive":
             self._alive[event[1]] = bool(event[2])
             self._check_health()
