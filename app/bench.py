@@ -70,7 +70,7 @@ def estop_latency(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
             t0 = time.monotonic()
             robot.client.estop(True)
 
-            def still() -> float | None:
+            def still(t0: float = t0) -> float | None:
                 s = arm.after(t0)
                 for a, b in zip(s, s[1:], strict=False):
                     if a[1] == b[1]:
@@ -97,7 +97,7 @@ def tick_rate_while_planning(robot: RobotUnderTest, repeats: int) -> dict[str, A
         task = reply["task"]
         robot.wait_stage(task, "plan", 60.0)
         start = time.monotonic()
-        wait_until(lambda: robot.status(task)["stage"] != "plan", 120.0, "plan done",
+        wait_until(lambda task=task: robot.status(task)["stage"] != "plan", 120.0, "plan done",
                    period=0.01)
         end = time.monotonic()
         ticks = [t for t in daemon.ticks if start <= t <= end]
