@@ -55,6 +55,11 @@ class Rig:
         self._ev = self.client_session.declare_subscriber(
             self.keys.event, lambda s: self.events.append(json.loads(s.payload.to_bytes()))
         )
+        wait_until(self._node_reachable, 10, "the node's queryables to be routed")
+
+    def _node_reachable(self) -> bool:
+        replies = self.client_session.get(self.keys.info, timeout=1.0)
+        return any(r.ok is not None for r in replies)
 
     def client(self, **kw) -> BaseClient:
         c = BaseClient(self.client_session, self.keys.robot, **kw)
