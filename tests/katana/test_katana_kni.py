@@ -210,6 +210,44 @@ def test_crash_and_kni_unblock() -> None:
     k.wait_for_motor(1, 10000)
 
 
+def test_ros_driver_calibration_check() -> None:
+    """katana_driver: unBlock, crash limits on, then moveMotorByEnc(1, ±100) (motor 2): a
+    refusal means "calibration required"."""
+    for calibrated in (False, True):
+        k = kni(calibrated=calibrated)
+        k.comm(b"A\x00\x01")
+        here = motor(k.fw, 2)[1]
+        try:
+            k.send_tps(2, 24, here + 100)
+            needed = False
+        except ParameterWriting:
+            needed = True
+        assert needed is not calibrated
+
+
+def test_ros_driver_trajectory_of_three_h_segments() -> None:
+    """katana_driver executeTrajectory: H segments with moreflag 2 (within the first 0.4 s),
+    0 (start, more follow), 1 (the last), exactflag 0, the gripper holding its position."""
+    k = kni(calibrated=True)
+    start = list(encoders(k.fw))
+    rows, pos = [], start[:]
+    for more in (2, 0, 1):
+        row = b""
+        for i in range(6):
+            step = 0 if i == 5 else 1000 * (-1 if pos[i] > 0 else 1)
+            row += struct.pack(">6h", 50, pos[i] + step, pos[i], 64 * step // 50, 0, 0)
+            pos[i] += step
+        rows.append(b"H" + row + bytes((more, 0)))
+    assert k.comm(rows[0]) == b"h\x01\x00"
+    k.clock.t += 0.2
+    assert encoders(k.fw) == tuple(start)  # buffered
+    assert k.comm(rows[1])[1] == 1 and k.comm(rows[2])[1] == 1
+    k.clock.t += 0.75  # halfway through the second segment
+    assert encoders(k.fw)[0] == start[0] - 1500
+    k.clock.t += 1.0
+    assert encoders(k.fw) == tuple(pos) and flags(k.fw) == (88,) * 6
+
+
 # ---- KNI's TCP transport against the CLI -----------------------------------------------
 
 KNI_READ = {ord("B"): 3, ord("T"): 2, ord("X"): 181, ord("C"): 3, ord("D"): 8, ord("S"): 6}
