@@ -31,11 +31,11 @@ from numpy.typing import NDArray
 from sim_stubs.objects import ObjectMesh
 from sim_stubs.physics.hand import hand_mjcf, hand_names  # noqa: F401 - re-exported
 from sim_stubs.physics.mjcf import Mjcf
+from sim_stubs.physics.parts import Part
 from sim_stubs.textures import rich_texture, table_texture
 
 from . import arm
 from .config import ARM_MOUNT, BASE_SIZE, WHEEL_RADIUS, WHEEL_TRACK, WorldConfig
-from .objects import ConvexPart, part_volume
 
 _OPENCV_TO_MUJOCO = np.diag([1.0, -1.0, -1.0])
 TOOL_IN_LINK5 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -92,7 +92,7 @@ def _table_xml(config: WorldConfig) -> str:
     </body>"""
 
 
-def _part_xml(part: ConvexPart, name: str, attributes: str, mesh: str) -> str:
+def _part_xml(part: Part, name: str, attributes: str, mesh: str) -> str:
     shape = (f'type="mesh" mesh="{mesh}"' if part.kind == "hull"
              else f'type="{part.kind}" size="{_f(part.size)}"')
     return f'<geom name="{name}" {shape} pos="{_f(part.pos)}" quat="{_f(part.quat)}" {attributes}/>'
@@ -103,16 +103,13 @@ def _object_xml(config: WorldConfig) -> tuple[str, str]:
     obj = config.world_object()
     x, y, yaw = config.placement()
     z = config.table.center[2]
-    volumes = np.array([part_volume(p) for p in obj.parts])
-    masses = obj.mass * volumes / volumes.sum()
     geoms, assets = [], []
-    for i, (part, mass) in enumerate(zip(obj.parts, masses, strict=True)):
+    for i, part in enumerate(obj.parts):
         name = f"object:{obj.name}:part{i}"
-        if part.kind == "hull":
-            assets.append(f'<mesh name="{name}" vertex="{_f(part.vertices)}"/>')
-        geoms.append(_part_xml(part, name, f'mass="{mass:.9g}" group="3" rgba="0.2 0.8 0.2 0.3"'
-                               f' friction="{obj.friction} 0.01 0.001" condim="4" {_OBJECT}',
-                               name))
+        assets.append(part.asset_xml(name))
+        geoms.append(_part_xml(part, name, f'density="{part.density:.9g}" group="3"'
+                               f' rgba="0.2 0.8 0.2 0.3" friction="{obj.friction} 0.01 0.001"'
+                               f' condim="4" {_OBJECT}', name))
         if obj.mesh is None:
             geoms.append(_part_xml(part, f"{name}:visual",
                                    f'mass="0" material="m_obj_parts" {_VISUAL}', name))

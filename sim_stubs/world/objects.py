@@ -1,10 +1,12 @@
-"""Objects that stand on the world's table: a textured mesh to draw and convex parts with
-mass for the physics (docs/sim.md, "Objects").
+"""Objects that stand on the world's table: convex parts with mass for the physics and what
+the camera sees (docs/sim.md, "Objects").
 
-This is the small interface the world builds on (:class:`WorldObject`, :func:`world_object`,
-:data:`OBJECT_NAMES`). The drawn mesh is the perception world's textured mesh
-(:mod:`sim_stubs.objects`), so images of the simulated robot look like the perception
-benchmark's; the collision shape is a union of convex parts approximating the same solid.
+The physics is the physics object set's (:mod:`sim_stubs.physics`): an object is a
+:class:`~sim_stubs.physics.PhysObject`, a union of convex parts with densities. The four
+objects of the perception world (``box``, ``container``, ``cylinder``, ``mug``) are drawn
+with its textured meshes (:mod:`sim_stubs.objects`), so that images of the simulated robot
+look like the perception benchmark's, and collide as convex parts approximating the same
+solids; every other object of the physics set is drawn as its parts with a seeded texture.
 
 Frame: the object's own frame has its footprint centred on the origin and stands on z = 0
 (z up), m.
@@ -15,113 +17,77 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from sim_stubs.objects import BUILTIN_OBJECTS, ObjectMesh, builtin_object
-
-
-@dataclass(frozen=True)
-class ConvexPart:
-    """One convex collision part in the object frame, sized as MuJoCo sizes its primitives:
-    ``kind`` "box" (``size`` = half extents), "cylinder" / "capsule" (radius, half length
-    along the part's z), "sphere" (radius), "ellipsoid" (radii) or "hull" (``vertices``, m);
-    centred at ``pos`` (m) and turned by ``quat`` (w, x, y, z). The physics object set's
-    parts have the same fields, so they can stand in for these."""
-
-    kind: str
-    size: tuple[float, ...]
-    pos: tuple[float, float, float]
-    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-    vertices: tuple[tuple[float, float, float], ...] = ()
+from sim_stubs.physics import OBJECTS, PhysObject
+from sim_stubs.physics.parts import Part, box, cylinder, quat_about
 
 
 @dataclass(frozen=True, eq=False)
 class WorldObject:
-    """An object of the world: ``name``, total ``mass`` (kg), the convex ``parts`` the
-    physics collides, the textured ``mesh`` the camera sees (None: the parts themselves
-    are drawn, with a seeded texture), the Coulomb ``friction``."""
+    """An object of the world: its physics (``phys``: name, convex parts with densities),
+    the textured ``mesh`` the camera sees (None: the parts themselves are drawn, with a
+    seeded texture) and the Coulomb ``friction`` µ of its surface."""
 
-    name: str
-    mass: float
-    parts: tuple[ConvexPart, ...]
-    mesh: ObjectMesh | None
+    phys: PhysObject
+    mesh: ObjectMesh | None = None
     friction: float = 0.5
 
+    @property
+    def name(self) -> str:
+        return self.phys.name
 
-def _physics_set() -> dict[str, object]:
-    from sim_stubs.physics import OBJECTS
+    @property
+    def parts(self) -> tuple[Part, ...]:
+        return self.phys.parts
 
-    return OBJECTS
+    @property
+    def mass(self) -> float:
+        """kg."""
+        return self.phys.mass()
 
 
-OBJECT_NAMES = tuple(BUILTIN_OBJECTS) + tuple(n for n in _physics_set() if n not in BUILTIN_OBJECTS)
+OBJECT_NAMES = tuple(BUILTIN_OBJECTS) + tuple(n for n in OBJECTS if n not in BUILTIN_OBJECTS)
 """Names accepted by :func:`world_object`: the perception world's textured objects, then
-the physics object set's (drawn as their parts with a seeded texture)."""
+the physics object set's."""
 
 
-def _ring(radius_in: float, radius_out: float, z0: float, z1: float, count: int
-          ) -> list[ConvexPart]:
-    """A tube wall as ``count`` boxes around z (m)."""
-    width = 2 * radius_out * math.tan(math.pi / count) * 1.05
-    parts = []
-    for i in range(count):
-        a = 2 * math.pi * i / count
-        r = (radius_in + radius_out) / 2
-        parts.append(ConvexPart("box", ((radius_out - radius_in) / 2, width / 2, (z1 - z0) / 2),
-                                (r * math.cos(a), r * math.sin(a), (z0 + z1) / 2),
-                                (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))))
-    return parts
+def _wall(radius_in: float, radius_out: float, z0: float, z1: float, staves: int,
+          density: float) -> list[Part]:
+    """A tube wall about z as ``staves`` boxes (m)."""
+    chord = 2 * radius_out * math.tan(math.pi / staves) * 1.05
+    mid = (radius_in + radius_out) / 2
+    return [box(radius_out - radius_in, chord, z1 - z0,
+                (mid * math.cos(a), mid * math.sin(a), (z0 + z1) / 2), quat_about("z", a),
+                density)
+            for a in (2 * math.pi * k / staves for k in range(staves))]
 
 
-def _parts(name: str) -> tuple[tuple[ConvexPart, ...], float]:  # noqa: C901
-    """Convex parts and mass (kg) approximating the built-in mesh ``name``."""
+def _builtin_parts(name: str) -> tuple[Part, ...]:
+    """Convex parts approximating the perception world's mesh ``name`` (densities give
+    0.15 kg for the box, 0.10 kg the container, 0.20 kg the cylinder, 0.15 kg the mug)."""
     if name == "box":
-        return (ConvexPart("box", (0.015, 0.060, 0.030), (0.0, 0.0, 0.030)),), 0.15
+        return (box(0.030, 0.120, 0.060, (0.0, 0.0, 0.030), density=694.0),)
     if name == "cylinder":
-        return (ConvexPart("cylinder", (0.025, 0.050), (0.0, 0.0, 0.050)),), 0.20
+        return (cylinder(0.050, 0.100, (0.0, 0.0, 0.050), density=1019.0),)
     if name == "container":
-        return (ConvexPart("cylinder", (0.020, 0.033), (0.0, 0.0, 0.033)),
-                ConvexPart("cylinder", (0.016, 0.006), (0.0, 0.0, 0.069)),
-                ConvexPart("cylinder", (0.011, 0.010), (0.0, 0.0, 0.080))), 0.12
+        return (cylinder(0.040, 0.066, (0.0, 0.0, 0.033), density=1000.0),
+                cylinder(0.032, 0.012, (0.0, 0.0, 0.069), density=1000.0),
+                cylinder(0.022, 0.020, (0.0, 0.0, 0.080), density=1000.0))
     if name == "mug":
-        handle_t = 0.006
-        parts = [ConvexPart("cylinder", (0.040, 0.003), (0.0, 0.0, 0.003)),
-                 *_ring(0.036, 0.040, 0.006, 0.090, 16),
-                 ConvexPart("box", (0.015, handle_t, handle_t), (0.053, 0.0, 0.020)),
-                 ConvexPart("box", (0.015, handle_t, handle_t), (0.053, 0.0, 0.075)),
-                 ConvexPart("box", (handle_t, handle_t, 0.0335), (0.068, 0.0, 0.0475))]
-        return tuple(parts), 0.30
-    raise ValueError(f"unknown object '{name}' (known: {', '.join(OBJECT_NAMES)})")
+        t = 0.012  # handle bar thickness
+        return (cylinder(0.080, 0.006, (0.0, 0.0, 0.003), density=1100.0),
+                *_wall(0.036, 0.040, 0.006, 0.090, 16, 1100.0),
+                box(0.030, t, t, (0.053, 0.0, 0.020), density=1100.0),
+                box(0.030, t, t, (0.053, 0.0, 0.075), density=1100.0),
+                box(t, t, 0.067, (0.068, 0.0, 0.0475), density=1100.0))
+    raise ValueError(f"no built-in parts for '{name}'")
 
 
 def world_object(name: str) -> WorldObject:
     """The world object called ``name`` (one of :data:`OBJECT_NAMES`)."""
     if name in BUILTIN_OBJECTS:
-        parts, mass = _parts(name)
-        return WorldObject(name, mass, parts, builtin_object(name))
-    phys = _physics_set().get(name)
-    if phys is None:
+        phys = PhysObject(name, "perception", _builtin_parts(name))
+        return WorldObject(phys, builtin_object(name))
+    if name not in OBJECTS:
         raise ValueError(f"unknown object '{name}' (known: {', '.join(OBJECT_NAMES)})")
-    own = tuple(ConvexPart(p.kind, tuple(p.size), tuple(p.pos), tuple(p.quat),  # type: ignore[attr-defined]
-                           tuple(map(tuple, p.vertices))) for p in phys.parts)  # type: ignore[attr-defined]
-    return WorldObject(name, float(phys.mass()), own, None, 0.5)  # type: ignore[attr-defined]
-
-
-def part_volume(part: ConvexPart) -> float:
-    """Volume of one part (m³), for splitting an object's mass over its parts."""
-    s = part.size
-    if part.kind == "box":
-        return 8 * s[0] * s[1] * s[2]
-    if part.kind == "cylinder":
-        return math.pi * s[0] ** 2 * 2 * s[1]
-    if part.kind == "capsule":
-        return math.pi * s[0] ** 2 * 2 * s[1] + 4 / 3 * math.pi * s[0] ** 3
-    if part.kind == "sphere":
-        return 4 / 3 * math.pi * s[0] ** 3
-    if part.kind == "ellipsoid":
-        return 4 / 3 * math.pi * s[0] * s[1] * s[2]
-    if part.kind == "hull":
-        from scipy.spatial import ConvexHull
-
-        return float(ConvexHull(np.asarray(part.vertices, dtype=float)).volume)
-    raise ValueError(f"unknown part kind '{part.kind}'")
+    return WorldObject(OBJECTS[name])
