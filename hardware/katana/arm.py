@@ -55,7 +55,7 @@ log = logging.getLogger(__name__)
 CALIBRATION_SEARCH = 32000  # ticks: a target beyond every mechanical stop
 ALL_MOTORS = tuple(range(1, NUM_MOTORS + 1))
 ARM_MOTORS = tuple(range(1, NUM_JOINTS + 1))
-TARGET_ROUNDS = 3  # rounds of the transport's tries for a `C` target (9 attempts in all)
+TARGET_ROUNDS = 4  # rounds of the transport's tries for a `C` target (12 attempts in all)
 MAX_READ_FAILURES = 8  # failed state reads in a row that end a wait
 STOP_TIMEOUT = 5.0  # s for stop() to confirm every motor still
 STILL_TICKS = 3  # a motor moving less than this between two reads stands still
@@ -577,7 +577,7 @@ class Katana:
         try:
             return self._retry(fn, rounds)
         except (LinkError, FirmwareError, CommandRefused) as e:
-            log.warning("katana: %s", e)
+            log.debug("katana: %s", e)  # the caller goes on without it (stop, diagnosis)
             return None
 
     def _set(

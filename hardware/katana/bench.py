@@ -92,8 +92,11 @@ STOP_FROM = [2.5, 1.0, 0.0, 0.0, 0.0]
 def _safety_line(
     corrupt: float, lost: float, moves: int, stops: int, read_timeout: float, seed: int
 ) -> dict[str, Any]:
+    import logging
+
     from .errors import KatanaError
 
+    logging.getLogger("hardware.katana").setLevel(logging.ERROR)  # retries are expected
     flags = ["--corrupt-rate", str(corrupt), "--drop-rate", str(lost), "--seed", str(seed)]
     ok_moves, latencies, stop_failures = 0, [], 0
     with emulator_process(*flags, "--time-scale", "10") as path:
@@ -105,10 +108,15 @@ def _safety_line(
                 except KatanaError as e:
                     print(f"bench: move failed: {e}", file=sys.stderr)
             for i in range(stops):
-                try:
+                try:  # a move to stop (its failures count as move failures)
+                    moves += 1
                     arm.move_joints(SAFETY_POSES[0])
                     arm.move_joints(STOP_FROM, wait=False)
-                    time.sleep(0.05)  # underway (10× clock: 0.5 s of motion)
+                    ok_moves += 1
+                except KatanaError as e:
+                    print(f"bench: move before stop {i} failed: {e}", file=sys.stderr)
+                time.sleep(0.05)  # underway (10× clock: 0.5 s of motion)
+                try:
                     latencies.append(arm.stop().latency)
                 except KatanaError as e:
                     stop_failures += 1

@@ -1,15 +1,12 @@
-"""Zenoh key expressions and session configuration shared by the arm's node and client
-(documented in docs/API.md). All payloads are JSON in SI units (m, rad, s)."""
+"""Zenoh key expressions shared by the arm's node and client (docs/API.md). All payloads
+are JSON in SI units (m, rad, s). Session configuration: `hardware.nodekit.zenoh_config`."""
 
 from __future__ import annotations
 
-import json
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import zenoh
-
 COMMANDS = ("move", "trajectory", "gripper", "calibrate", "stop", "recover", "motors")
+MAX_ROBOT_CHARS = 64
 
 
 @dataclass(frozen=True)
@@ -19,8 +16,16 @@ class ArmKeys:
     robot: str
 
     def __post_init__(self) -> None:
-        if not self.robot or any(c in self.robot for c in "/*$?#"):
-            raise ValueError(f"robot name {self.robot!r} must be one non-empty key chunk")
+        if (
+            not isinstance(self.robot, str)
+            or not 0 < len(self.robot) <= MAX_ROBOT_CHARS
+            or not self.robot.isprintable()
+            or any(c in self.robot for c in "/*$?# ")
+        ):
+            raise ValueError(
+                f"robot name {self.robot!r} must be one key chunk of 1–{MAX_ROBOT_CHARS} "
+                "printable characters without / * $ ? # or spaces"
+            )
 
     @property
     def prefix(self) -> str:
@@ -50,21 +55,3 @@ class ArmKeys:
         if name not in COMMANDS:
             raise ValueError(f"unknown arm command {name!r}; one of {', '.join(COMMANDS)}")
         return f"{self.prefix}/cmd/{name}"
-
-
-def session_config(
-    connect: Sequence[str] = (),
-    listen: Sequence[str] = (),
-    multicast: bool = True,
-    mode: str = "peer",
-) -> zenoh.Config:
-    """A Zenoh config with explicit endpoints (e.g. ``tcp/127.0.0.1:7447``) and multicast
-    scouting on or off."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps(mode))
-    if connect:
-        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if listen:
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    cfg.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
-    return cfg

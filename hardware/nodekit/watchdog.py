@@ -159,3 +159,46 @@ class Watchdog:
                 self.check()
             except Exception:  # noqa: BLE001
                 log.exception("watchdog check failed")
+
+
+class CommandWatchdog:
+    """What a node needs for its motion commands: the heartbeats of every client and a
+    watchdog bound to the client of the active command. `on_silent(client, silent_for)`
+    runs (in the watchdog thread) when that client falls silent. A `timeout` of 0
+    disables both the requirement and the watchdog."""
+
+    def __init__(self, timeout: float, on_silent: Callable[[str, float], Any]) -> None:
+        self.timeout = timeout
+        self.heartbeats = Heartbeats()
+        self._dog = Watchdog(self.heartbeats, timeout, on_silent)
+
+    @property
+    def enabled(self) -> bool:
+        return self.timeout > 0
+
+    def start(self) -> None:
+        self._dog.start()
+
+    def close(self) -> None:
+        self._dog.close()
+
+    def on_heartbeat(self, raw: bytes) -> None:
+        """Feed one heartbeat message (the subscriber callback)."""
+        self.heartbeats.on_sample(raw)
+
+    def link_alive(self, client: str | None) -> bool:
+        """Whether `client` beats now or within one timeout (a command may overtake its
+        client's first heartbeat). Always true when disabled; false without a client."""
+        if not self.enabled:
+            return True
+        if client is None:
+            return False
+        return self.heartbeats.wait_fresh(client, self.timeout, self.timeout)
+
+    def bind(self, client: str | None) -> None:
+        """Follow `client` while its command is active."""
+        if self.enabled and client is not None:
+            self._dog.bind(client)
+
+    def release(self, client: str | None) -> None:
+        self._dog.release(client)

@@ -13,15 +13,11 @@ not answer at start, 2 on bad arguments (one line each).
 from __future__ import annotations
 
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 
-import zenoh
-
 from common.cli import OneLineParser, bounded_float
-from hardware.nodekit import zenoh_config
+from hardware.nodekit import runtime, zenoh_config
 
 from ..arm import Katana
 from ..errors import BadPortUrl, DeviceLost, KatanaError
@@ -80,13 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DeviceLost as e:
         print(f"katana node: cannot open {args.port}: {e}", file=sys.stderr)
         return 1
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as e:
-        print(
-            f"katana node: cannot open the Zenoh session: {' '.join(str(e).split())}",
-            file=sys.stderr,
-        )
+    session = runtime.open_session(config, "katana node")
+    if session is None:
         arm.close()
         return 1
     node = ArmNode(arm, session, NodeConfig(keys.robot, args.rate, args.heartbeat_timeout))
@@ -97,12 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         session.close()
         arm.close()
         return 1
-    done = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: done.set())
     print(f"katana node serving {keys.prefix}", file=sys.stderr, flush=True)
-    while not done.wait(0.5):
-        pass
+    runtime.wait_for_signal()
     node.close()
     session.close()
     arm.close()

@@ -23,10 +23,10 @@ from hardware.nodekit.payload import (
     optional_id,
 )
 
+from ..keys import COMMANDS
 from ..model import NUM_JOINTS, ArmModel
 
 MOTION = frozenset({"move", "trajectory", "gripper", "calibrate"})
-COMMANDS = ("move", "trajectory", "gripper", "calibrate", "stop", "recover", "motors")
 MAX_TIMEOUT = 3600.0  # s, the longest a command may be given
 MAX_TRAJECTORY_TIME = 600.0  # s, the last waypoint of a trajectory
 MIN_SPAN = 0.01  # s between waypoints (the firmware's time unit)

@@ -34,7 +34,7 @@ from ..model import GRIPPER
 from .device import DeviceLoop, Sample
 from .execution import Executor, Outcome, outcome_of
 from .requests import COMMANDS, ArmCommand, parse
-from .watchdog import CommandWatchdog
+from .watchdog import arm_watchdog
 
 log = logging.getLogger("hardware.katana.node")
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -80,7 +80,7 @@ class ArmNode:
             self._on_restored,
             config.lost_after,
         )
-        self.watchdog = CommandWatchdog(
+        self.watchdog = arm_watchdog(
             config.heartbeat_timeout, self._stop_arm, self._on_watchdog_stop
         )
         self.executor = Executor(arm, lambda: self._abort_reason)
