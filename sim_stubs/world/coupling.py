@@ -12,7 +12,9 @@ back into the arm emulator:
   when the motor opens again or the fingers lose the object. An empty grasp closes fully.
 - collisions: a robot part in the table or the object outside a grasp crashes the motor
   that drives it there (``crash_motor``) once per contact episode (again only if the
-  contact gets deeper by ``RECRASH_DEPTH``); the base touching anything stalls the base.
+  contact gets deeper by ``RECRASH_DEPTH``); a contact the base's motion drives (or of the
+  base itself) is a bump: the base's wheels stall for ``STALL_TIME``, again only if the
+  contact gets deeper, so that the base can back off.
 """
 
 from __future__ import annotations
@@ -42,19 +44,23 @@ CLOSED_GAP = 0.001
 """m: fingers closer than this hold nothing."""
 RECRASH_DEPTH = 0.002
 """m: a contact this much deeper than at its crash crashes again."""
+STALL_TIME = 0.5
+"""s (simulated) a bump stalls the base's wheels."""
 MAX_LAG = 0.5
 """s (simulated): the physics skips ahead instead of catching up beyond this."""
 
 
 @dataclass
 class CouplingStats:
-    """Counters: syncs, physics steps run, simulated seconds skipped when the machine
-    was too slow, crashes and blocks sent to the arm emulator, the last collisions."""
+    """Counters: syncs, simulated seconds skipped when the machine was too slow, crashes
+    and blocks sent to the arm emulator, bumps that stalled the base, the last
+    collisions."""
 
     syncs: int = 0
     skipped: float = 0.0
     crashes: int = 0
     blocks: int = 0
+    bumps: int = 0
     last_collisions: tuple[Collision, ...] = field(default_factory=tuple)
 
 
@@ -73,7 +79,8 @@ class Coupling:
         self._squeezing = False  # both pads reached the object since the block
         self._touch_time = 0.0  # simulated s when the pads last touched (or the block began)
         self._crash_depth: float | None = None  # depth at the last crash, None: no contact
-        self._base_stalled = False
+        self._stall_until: float | None = None  # simulated s when a bump's stall ends
+        self._bump_depth: float | None = None  # depth at the last bump, None: no contact
         self._max_opening = world.config.hand.max_opening
 
     def _inputs(self) -> tuple[float, np.ndarray, tuple[float, float, float], int]:
@@ -147,10 +154,7 @@ class Coupling:
 
     def _collision_feedback(self, report: StepReport) -> None:
         arm_hits = [c for c in report.collisions if c.motor is not None]
-        base_hit = any(c.motor is None for c in report.collisions)
-        if self.base is not None and base_hit != self._base_stalled:
-            self._base_stalled = base_hit
-            self.base.stall(base_hit)
+        self._base_feedback([c for c in report.collisions if c.motor is None], report.time)
         if report.collisions:
             self.stats.last_collisions = report.collisions
         if not arm_hits:
@@ -162,6 +166,22 @@ class Coupling:
             self.katana.crash_motor(worst.motor)
             self.stats.crashes += 1
             self._crash_depth = worst.depth
+
+
+    def _base_feedback(self, hits: list[Collision], now: float) -> None:
+        """A bump stalls the base for STALL_TIME; again only if the contact gets deeper."""
+        if self.base is None:
+            return
+        depth = max((c.depth for c in hits), default=None)
+        if self._stall_until is not None and now >= self._stall_until:
+            self._stall_until = None
+            self.base.stall(False)
+        if depth is None:
+            self._bump_depth = None
+        elif self._bump_depth is None or depth > self._bump_depth + RECRASH_DEPTH:
+            self._bump_depth, self._stall_until = depth, now + STALL_TIME
+            self.stats.bumps += 1
+            self.base.stall(True)
 
 
 class CouplingThread:

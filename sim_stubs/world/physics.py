@@ -322,18 +322,20 @@ class World:
 
     def _motor_for(self, geom: int, point: NDArray[np.float64], towards: NDArray[np.float64]
                    ) -> int | None:
-        """The motor whose motion pushes ``geom`` at ``point`` along ``towards`` the most;
-        the most distal one moving it when none does; None for the base."""
+        """The arm motor whose motion pushes ``geom`` at ``point`` along ``towards`` the
+        most; None when the base's motion pushes it most, or for a part of the base; the
+        most distal arm motor moving the part when nothing pushes."""
         body = int(self.model.geom_bodyid[geom])
         chain = self._motor_chain.get(body, [])
         if not chain:
             return None
         jacp = np.zeros((3, self.model.nv))
         mujoco.mj_jac(self.model, self.data, jacp, None, np.asarray(point, float), body)
-        push = [(float(towards @ jacp[:, dof]) * float(self.data.qvel[dof]), motor)
-                for motor, dof in chain]
-        best = max(push)
-        return best[1] if best[0] > 1e-9 else chain[-1][0]
+        movers: list[tuple[int | None, int]] = [*chain, *((None, int(d)) for d in self._base_v)]
+        push = [(float(towards @ jacp[:, dof]) * float(self.data.qvel[dof]), k)
+                for k, (_, dof) in enumerate(movers)]
+        best, k = max(push)
+        return movers[k][0] if best > 1e-9 else chain[-1][0]
 
     # ---- state -----------------------------------------------------------------------
 

@@ -96,6 +96,26 @@ def test_the_base_follows_the_emulators_true_pose(rig):
         base.close()
 
 
+def test_the_base_bumping_into_the_table_stalls_and_can_back_off(rig):
+    config = WorldConfig(base_start=(0.2, 0.0, 0.0), texture_size=SMALL_TEXTURES)
+    _, firmware, world, _ = rig(config)
+    base = make_base(FAST, seed=1, start=config.base_start)
+    try:
+        coupling = Coupling(world, firmware, base)
+        base.set_velocity(0.3, 0.0)  # type: ignore[attr-defined]
+        run_until(coupling, lambda: coupling.stats.bumps > 0, deadline=20.0)
+        assert base.stalled()  # type: ignore[attr-defined]
+        assert coupling.stats.crashes == 0  # the base pushed the arm into the table edge
+        assert any(c.other_geom.startswith("table") for c in coupling.stats.last_collisions)
+        bumped_at = base.true_pose()[0]
+        assert 0.4 < bumped_at < 0.7  # the arm's column meets the table's edge at x = 0.7
+        base.set_velocity(-0.2, 0.0)  # type: ignore[attr-defined]
+        run_until(coupling, lambda: base.true_pose()[0] < bumped_at - 0.05, deadline=20.0)
+        assert not base.stalled()  # type: ignore[attr-defined]
+    finally:
+        base.close()
+
+
 def _scripted_grasp(seed: int) -> tuple[np.ndarray, np.ndarray, bool]:
     """The real driver moves the arm over the object, down around it and closes the
     gripper, on a firmware whose clock the test advances in fixed steps; the world's
