@@ -8,8 +8,10 @@ model are its own (docs/katana.md, "Emulator").
 
 Modules: `constants` (wire values), `framing` (CRC-16/ARC, frames, the 3-byte error frame,
 the error text), `spline` (motions: constant-speed moves, polynomial segments), `encoders`
-(the arm description, ticks ↔ angles), `firmware` (`KatanaFirmware`: the master board and
-motors, and the simulated world's API), `servers` (pty and TCP), `cli`.
+(the arm description, ticks ↔ angles), `motor` (one motor: true position, encoder offset,
+obstacles, stalls), `firmware` (`KatanaFirmware`: the master board's commands and the
+simulated world's API), `servers` (pty and TCP), `cli`, `probe` (a minimal client for
+tests).
 
 From Python::
 

@@ -22,15 +22,16 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import constants as c
-from .encoders import KATANA_6M180, ArmSpec, JointSpec
+from .encoders import KATANA_6M180, ArmSpec
 from .framing import error_frame, error_text, reply_frame
-from .spline import Linear, Motion, Polynomial, Segment
+from .motor import CRASH_LIMIT, Motor
+from .spline import Linear, Polynomial, Segment
 
 if TYPE_CHECKING:
     from .servers import Server
@@ -39,8 +40,6 @@ IDENTIFICATION = "Katana 6M180 emulator (sim_stubs.katana)"
 SEARCH_BEYOND = 31000  # |target| above this on an uncalibrated motor: search the stop
 CALIBRATE_SEARCH_SPEED = 45  # ticks per 10 ms of a per-motor `C, SID, 4, ±T` search
 FREEZE_SLACK = 10  # ticks: "freeze where it is" needs no calibration
-AT_STOP = 10  # ticks: a motor this close to a mechanical stop stands at it
-CRASH_LIMIT = 800  # ticks: default set-point lag past an obstacle that counts as a crash
 
 
 @dataclass(frozen=True)
@@ -71,65 +70,6 @@ class EmulatorState:
     joints: np.ndarray
     flags: tuple[int, ...]
     calibrated: tuple[bool, ...]
-
-
-@dataclass
-class _Motor:
-    spec: JointSpec
-    pos: float  # true position (ticks) while no motion runs
-    calibrated: bool
-    shift: float = 0.0  # the encoder reads true position + shift
-    msf: int = c.MSF_IDLE
-    motion: Motion | None = None  # in true ticks
-    kind: str = ""  # "move" | "poly" | "search" | "calibrate"
-    crashed: bool = False
-    on: bool = True
-    gbuf: list[Segment] = field(default_factory=list)
-    speed_up: int = c.VELOCITY_LIMIT  # ticks per 10 ms towards larger encoder values
-    speed_down: int = c.VELOCITY_LIMIT
-    crash_limit: int = CRASH_LIMIT
-    crash_check: bool = False  # crash limits on (`A`)
-    block: tuple[float, int] | None = None  # (true ticks, direction it blocks)
-    last_dir: int = -1  # direction of the last motion (+1: towards larger values)
-    checked_since: float = 0.0  # when the crash check or the block last began (emulated s)
-    params: dict[int, bytes] = field(default_factory=dict)  # `S` blocks as last set
-
-    def bounds(self) -> tuple[float, float]:
-        lo, hi = float(self.spec.encoder_min), float(self.spec.encoder_max)
-        if self.block is not None:
-            at, d = self.block
-            lo, hi = (lo, min(hi, at)) if d > 0 else (max(lo, at), hi)
-        return lo, hi
-
-    def nominal(self, t: float) -> float:
-        return self.pos if self.motion is None else float(self.motion.position(t))
-
-    def position(self, t: float) -> float:
-        lo, hi = self.bounds()
-        return min(max(self.nominal(t), lo), hi)
-
-    def velocity(self, t: float) -> float:
-        if self.motion is None or self.position(t) != self.nominal(t):
-            return 0.0
-        return self.motion.velocity(t)
-
-    def reading(self, t: float) -> float:
-        return self.position(t) + self.shift
-
-    def at_stop(self) -> int | None:
-        """The encoder value of the mechanical stop the motor stands at, if any."""
-        for stop in (self.spec.encoder_min, self.spec.encoder_max):
-            if abs(self.pos - stop) <= AT_STOP:
-                return stop
-        return None
-
-    def halt(self, t: float) -> None:
-        here = self.position(t)
-        if self.motion is not None and here != self.motion.position(self.motion.t0):
-            self.last_dir = 1 if here > self.motion.position(self.motion.t0) else -1
-        self.pos = here
-        self.motion = None
-        self.kind = ""
 
 
 class _Refuse(Exception):
@@ -189,7 +129,7 @@ class KatanaFirmware:
         self.replies = 0  # reply frames sent
         self.bad_frames = 0  # frames with a wrong CRC, and garbage bytes skipped
         self.motors = [
-            _Motor(
+            Motor(
                 j, float(j.park if calibrated else (j.encoder_min + j.encoder_max) // 2), calibrated
             )
             for j in model.joints
@@ -244,20 +184,9 @@ class KatanaFirmware:
             t = self._settled()
             mot = self._motor_at(index)
             if encoder is None:
-                here, m = mot.position(t), mot.motion
-                mot.block = None
-                if isinstance(m, Linear) and t < m.end_time:  # on towards its target
-                    mot.motion = Linear(here, m.target, t, m.speed)
-                elif m is not None:  # a polynomial: it ends where it stands
-                    mot.halt(t)
-                    mot.msf = c.MSF_POLY_DONE
-                return
-            at, here, m = float(encoder) - mot.shift, mot.position(t), mot.motion
-            if m is not None and here != m.position(m.end_time):  # travelling
-                d = 1 if m.position(m.end_time) > here else -1
+                mot.clear_block(t)
             else:
-                d = mot.last_dir if at == here else (1 if at > here else -1)
-            mot.block, mot.checked_since = (at, d), t  # one already past `at` is held back
+                mot.set_block(encoder - mot.shift, t)
 
     def crash_motor(self, index: int) -> None:
         """Motor `index` (0-based) collides now: msf 40, every motor stops, as the
@@ -308,7 +237,7 @@ class KatanaFirmware:
                 tuple(m.calibrated for m in self.motors),
             )
 
-    def _motor_at(self, index: int) -> _Motor:
+    def _motor_at(self, index: int) -> Motor:
         if not 0 <= index < c.NUM_MOTORS:
             raise IndexError(f"motor index {index} outside 0…{c.NUM_MOTORS - 1}")
         return self.motors[index]
@@ -327,7 +256,7 @@ class KatanaFirmware:
                 assert self.faults.crash_motor is not None
                 events.append((self._crash_at, self.faults.crash_motor, True))
             for sid, mot in enumerate(self.motors, 1):
-                tc = self._obstacle_crash_time(mot)
+                tc = mot.crash_time()
                 if tc is not None and tc <= t:
                     events.append((tc, sid, False))
             if not events:
@@ -342,44 +271,13 @@ class KatanaFirmware:
             self._collide(sid, tc)
         for mot in self.motors:
             if mot.motion is not None and t >= mot.motion.end_time:
-                self._finish(mot)
-
-    def _obstacle_crash_time(self, mot: _Motor) -> float | None:
-        """When the set point of a crash-checked motor gets `crash_limit` past an obstacle."""
-        m = mot.motion
-        if m is None or not mot.crash_check:
-            return None
-        lo, hi = mot.bounds()
-        lo, hi = lo - mot.crash_limit, hi + mot.crash_limit
-        if isinstance(m, Linear):
-            tc = m.time_at(hi if m.direction > 0 else lo)
-        else:
-            ts = np.arange(m.t0, m.end_time + c.TICK, c.TICK)
-            pos = np.asarray(m.position(ts))
-            hit = np.flatnonzero((pos > hi) | (pos < lo))
-            tc = float(ts[hit[0]]) if hit.size else None
-        return None if tc is None else max(tc, mot.checked_since)
-
-    def _finish(self, mot: _Motor) -> None:
-        assert mot.motion is not None
-        kind, target = mot.kind, mot.motion.position(mot.motion.end_time)
-        mot.halt(mot.motion.end_time)
-        if kind == "poly":
-            mot.msf = c.MSF_POLY_DONE
-        elif kind == "calibrate":
-            mot.calibrated, mot.shift, mot.msf = True, 0.0, c.MSF_IDLE
-        elif kind in ("search", "move") and mot.pos != target and mot.at_stop() is not None:
-            mot.msf = c.MSF_MECH_STOP
-        elif kind == "search":
-            mot.msf = c.MSF_MECH_STOP if mot.at_stop() is not None else c.MSF_IDLE
-        else:
-            mot.msf = c.MSF_IDLE
+                mot.finish()
 
     def _collide(self, sid: int, t: float) -> None:
         for mot in self.motors:
             if mot.motion is not None:
                 if t >= mot.motion.end_time:
-                    self._finish(mot)
+                    mot.finish()
                 else:
                     mot.halt(t)
                     mot.msf = c.MSF_IDLE
