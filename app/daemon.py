@@ -95,7 +95,8 @@ class Daemon:
         s, k = self.session, self.keys
         self.io = RobotIO(s, self.config.robot, self.config.settings.arm_model, self.gate,
                           self.config.base, self.config.camera,
-                          (self.config.workspace[0][:2], self.config.workspace[1][:2]))
+                          (self.config.workspace[0][:2], self.config.workspace[1][:2]),
+                          self.config.base_pose)
         for row in self.journal.recover():
             log.warning("task %s aborted on restart (was in %s)", row["task"], row["stage"],
                         extra={"task": row["task"], "error": "daemon_restart"})
@@ -363,19 +364,18 @@ class Daemon:
         return True, ""
 
     def _pose(self) -> tuple[tuple[float, float, float], list[float]]:
-        """The base's pose in map and its covariance (row-major 3×3)."""
+        """The base's pose in map (EKF) and its covariance (row-major 3×3); the configured
+        pose with zero covariance on a robot without a base."""
         if self.io is not None and self.io.base is not None:
-            odom, _ = self.io.base.odom()
-            if odom is not None and all(k in odom for k in ("x", "y", "theta")):
-                cov = odom.get("covariance") or [0.0] * 9
-                return (float(odom["x"]), float(odom["y"]), float(odom["theta"])), \
-                    [float(v) for v in cov][:9]
+            return self.io.base.pose()
         return tuple(self.config.base_pose), [0.0] * 9  # type: ignore[return-value]
 
     def tick(self) -> None:
         """One cycle of the tick thread: health, the tree, the publications."""
         now = time.monotonic()
         self.ticks.append(now)
+        if self.io is not None and self.io.base is not None:
+            self.io.base.pump()
         self._check_health()
         a = self.active
         if a is not None:

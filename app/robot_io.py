@@ -5,11 +5,9 @@ finished failure, never as an exception in the tick thread."""
 
 from __future__ import annotations
 
-import json
 import math
-import threading
 import time
-import uuid
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -77,84 +75,89 @@ class CapturePending:
 
 
 class BaseLink:
-    """The base node on its contract keys (CONTRACTS: robot/<NAME>/base/...): odometry
-    (odom frame), liveliness, goto / stop / estop queries. map = odom until landmark
-    updates exist (the EKF is fed by the odometry increments)."""
+    """The base node through hardware.base.client.BaseClient, plus the pose in map: the
+    EKF (hardware.base.ekf) started at the configured map pose and predicted with every
+    odometry increment (no landmark updates yet, so map drifts with odom). Odometry
+    arrives in Zenoh's thread and is queued; `pump()` (tick thread) feeds the EKF."""
 
-    MAX_V, MAX_W = 0.5, 1.0  # m/s, rad/s the daemon ever asks for
+    MAX_GOAL = 10.0  # m: the farthest relative goal the daemon ever sends
 
-    def __init__(self, session: zenoh.Session, robot: str) -> None:
-        self.session, self.prefix = session, f"robot/{robot}/base"
-        self._lock = threading.Lock()
-        self._odom: dict[str, Any] | None = None
-        self._stamp = 0.0
-        self._sub = session.declare_subscriber(f"{self.prefix}/odom", self._on_odom)
+    def __init__(self, session: zenoh.Session, robot: str,
+                 start: tuple[float, float, float]) -> None:
+        from hardware.base.client import BaseClient
+        from hardware.base.ekf import BasePoseEKF
 
-    def _on_odom(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = json.loads(sample.payload.to_bytes())
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            return
-        with self._lock:
-            self._odom, self._stamp = msg, time.monotonic()
+        self.client = BaseClient(session, robot)
+        self.ekf = BasePoseEKF(np.asarray(start, float), np.diag([1e-4, 1e-4, 1e-4]))
+        self._inbox: deque[dict[str, Any]] = deque(maxlen=1000)
+        self._last: tuple[dict[str, Any], float] | None = None
+        self.client.on_odom(self._on_odom)
+
+    def _on_odom(self, msg: dict[str, Any]) -> None:
+        self._inbox.append(msg)
+
+    def pump(self) -> None:
+        """Feed the queued odometry increments to the EKF (tick thread)."""
+        while self._inbox:
+            msg = self._inbox.popleft()
+            delta = msg.get("delta")
+            if isinstance(delta, list) and len(delta) == 3 and self._last is not None:
+                self.ekf.predict(np.asarray(delta, float))
+            self._last = (msg, time.monotonic())
 
     def odom(self) -> tuple[dict[str, Any] | None, float]:
-        with self._lock:
-            return self._odom, self._stamp
+        return (None, 0.0) if self._last is None else self._last
+
+    def pose(self) -> tuple[tuple[float, float, float], list[float]]:
+        m = self.ekf.mean
+        return (float(m[0]), float(m[1]), float(m[2])), \
+            [float(v) for v in self.ekf.covariance.ravel()]
 
     def watch_alive(self, callback) -> Any:
-        return self.session.liveliness().declare_subscriber(
-            f"{self.prefix}/alive", lambda s: callback(s.kind == zenoh.SampleKind.PUT),
-            history=True)
-
-    def query(self, command: str, body: dict[str, Any], timeout: float) -> PendingCommand:
-        rid = str(body.setdefault("id", uuid.uuid4().hex))
-        pending = PendingCommand(rid, command)
-        from hardware.katana.client import CommandResult
-
-        def on_reply(reply: zenoh.Reply) -> None:
-            raw = reply.ok.payload.to_bytes() if reply.ok is not None else \
-                reply.err.payload.to_bytes()
-            res = CommandResult.from_json(raw, rid, command)
-            if reply.ok is None and res.status == "succeeded":
-                res = CommandResult(rid, command, "rejected", res.error)
-            pending._set(res)
-
-        def on_done() -> None:
-            pending._set(CommandResult(rid, command, "timeout", "no reply from the base node"))
-
-        self.session.get(f"{self.prefix}/cmd/{command}",
-                         zenoh.handlers.Callback(on_reply, on_done),
-                         payload=json.dumps(body), encoding=JSON, timeout=timeout + 5.0)
-        return pending
+        return self.client.watch_alive(callback)
 
     def close(self) -> None:
-        self._sub.undeclare()
+        self.client.close()
 
 
 class BasePending:
-    def __init__(self, link: BaseLink, command: PendingCommand, what: str) -> None:
-        self.link, self.command, self.what = link, command, what
-        self.progress, self.message = 0.0, ""
+    """Motors on, then the goto (relative goal in base_link); cancel stops the base."""
+
+    def __init__(self, link: BaseLink, goal: tuple[float, float, float], timeout: float
+                 ) -> None:
+        self.link, self.goal, self.timeout = link, goal, timeout
+        self.progress, self.message = 0.0, "motors on"
         self._cancelled = False
+        self.command = link.client.send_async("motors", {"on": True}, 10.0)
+        self._goto = False
 
     def done(self) -> bool:
-        return self._cancelled or self.command.done()
+        if self._cancelled:
+            return True
+        if not self.command.done():
+            return False
+        if not self._goto and self.command.result(0.0).ok:
+            self._goto, self.message = True, "driving"
+            x, y, th = self.goal
+            self.command = self.link.client.send_async(
+                "goto", {"x": x, "y": y, "theta": th}, self.timeout)
+            return False
+        return True
 
     def outcome(self) -> Outcome:
         if self._cancelled:
-            return Outcome(False, None, "canceled", f"{self.what} canceled")
+            return Outcome(False, None, "canceled", "drive canceled")
         r = self.command.result(0.0)
-        if r.ok:
-            return Outcome(True, None)
+        if r.ok and self._goto:
+            return Outcome(True, r.body.get("pose"))
         code = {"timeout": "driver_down"}.get(r.status, "drive_failed")
-        return Outcome(False, None, code, f"{self.what} {r.status}: {r.error}")
+        return Outcome(False, None, code, f"base {r.command} {r.status}: {r.error}")
 
     def cancel(self) -> None:
-        if self._cancelled or self.command.done():
+        if self._cancelled or (self.command.done() and self._goto):
             return
         self._cancelled = True
-        self.link.query("stop", {}, 2.0)
+        self.link.client.send_async("stop", {}, 5.0)
 
 
 class RobotIO:
@@ -163,13 +166,13 @@ class RobotIO:
 
     def __init__(self, session: zenoh.Session, robot: str, arm_model: ArmModel, gate: Any,
                  base: bool, camera: bool, workspace: tuple[Sequence[float], Sequence[float]]
-                 | None = None) -> None:
+                 | None = None, base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                 ) -> None:
         self.arm_model, self.gate = arm_model, gate
         self.arm = KatanaClient(session, robot)
-        self.base = BaseLink(session, robot) if base else None
+        self.base = BaseLink(session, robot, base_start) if base else None
         self.camera = CameraClient(session, robot) if camera else None
         self.workspace = workspace
-        self.map_from_odom = np.eye(3)
 
     def close(self) -> None:
         self.arm.close()
@@ -223,18 +226,19 @@ class RobotIO:
             if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
                 return refused("out_of_workspace", f"base goal ({x:.2f}, {y:.2f}) m is "
                                "outside the workspace")
-        ox, oy, oth = self._odom_from_map(x, y, theta)
-        return BasePending(self.base, self.base.query(
-            "goto", {"x": ox, "y": oy, "theta": oth, "timeout": timeout}, timeout), "drive")
-
-    def _odom_from_map(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
-        m = np.linalg.inv(self.map_from_odom) @ np.array([x, y, 1.0])
-        dth = math.atan2(self.map_from_odom[1, 0], self.map_from_odom[0, 0])
-        return float(m[0]), float(m[1]), math.atan2(math.sin(theta - dth), math.cos(theta - dth))
+        (px, py, pth), _ = self.base.pose()
+        dx, dy = x - px, y - py
+        c, sn = math.cos(pth), math.sin(pth)
+        rel = (c * dx + sn * dy, -sn * dx + c * dy,
+               math.atan2(math.sin(theta - pth), math.cos(theta - pth)))
+        if math.hypot(rel[0], rel[1]) > BaseLink.MAX_GOAL:
+            return refused("out_of_range", f"base goal {math.hypot(*rel[:2]):.1f} m away is "
+                           f"beyond the {BaseLink.MAX_GOAL:g} m the daemon drives at once")
+        return BasePending(self.base, rel, timeout)
 
     def base_stop(self) -> None:
         if self.base is not None:
-            self.base.query("estop" if self.gate.engaged else "stop", {}, 2.0)
+            self.base.client.send_async("estop" if self.gate.engaged else "stop", {}, 5.0)
 
     # ---- camera -------------------------------------------------------------------------
 

@@ -193,8 +193,35 @@ class DriveBase(Stage):
             self.say("no base on this robot: the arm works from where it stands", 1.0)
             return
         stance = self.bb.get("stance")
+        here = _pose(self)
+        if math.hypot(stance[0] - here[0], stance[1] - here[1]) < 0.02 and \
+                abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < 0.03:
+            self.say("already at the stance", 1.0)
+            return
         out = yield self.port.base_goto(stance, self.settings.timeouts["drive"])
         self.require(out, "drive_failed", "drive to the stance")
+
+
+class DriveToObserve(Stage):
+    """Drives the base to a stance `standoff` m from the target, facing it, so that the
+    orbit and the grasp are within the arm's reach; with no base, says so and succeeds."""
+
+    stage = "drive"
+    keys = {"target": R, "pose": R}
+
+    def script(self) -> Script:
+        if not self.port.has_base():
+            self.say("no base on this robot: the arm works from where it stands", 1.0)
+            return
+        here = _pose(self)
+        stance = stance_for(np.asarray(self.bb.get("target")), here, self.settings.standoff)
+        if math.hypot(stance[0] - here[0], stance[1] - here[1]) < 0.02 and \
+                abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < 0.03:
+            self.say("already at the stance", 1.0)
+            return
+        self.say(f"to the stance ({stance[0]:.2f}, {stance[1]:.2f}) m", 0.0)
+        out = yield self.port.base_goto(stance, self.settings.timeouts["drive"])
+        self.require(out, "drive_failed", "drive to the target")
 
 
 class Correct(Stage):

@@ -3,7 +3,7 @@
     E-stop released? (EternalGuard)
     └── Drivers alive? (EternalGuard)
         └── Pick (Sequence)
-            ├── Receive target
+            ├── Receive target → Drive to the target (base only)
             ├── Model (Selector): supplied with the task | Re-orbit with more views (Retry)
             │   └── Orbit → Build model   (each in a Timeout)
             ├── Re-plan without the failed grasp (Retry)
@@ -92,7 +92,9 @@ def build_pick_tree(port: RobotPort, settings: PickSettings, ns: str | None = No
                         timed(st.Lift(ctx))]),
                     settings.grasp_retries + 1, GRASP_RETRYABLE)
     pick = Sequence("Pick", memory=True, children=[
-        st.ReceiveTarget(ctx, "Receive target"), model, grasp,
+        st.ReceiveTarget(ctx, "Receive target"),
+        timed(st.DriveToObserve(ctx, "Drive to the target")),
+        model, grasp,
         timed(st.Carry(ctx)), timed(st.Place(ctx)), timed(st.GoHome(ctx))])
     return guarded(ctx, pick), ctx
 
