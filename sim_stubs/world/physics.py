@@ -206,8 +206,9 @@ class World:
                     if c.robot_geom not in collisions or c.depth > collisions[c.robot_geom].depth:
                         collisions[c.robot_geom] = c
         self.time = t0 + steps * dt
-        a = steps * dt / span
-        self._q, self._base = q0 + a * (q1 - q0), b0 + a * (b1 - b0)
+        # the robot ends at the inputs (less than one step early): its reported pose is
+        # exactly the emulators'
+        self._q, self._base = q1, b1
         self._write_robot(self._q, self._base, qdot, bdot)
         mujoco.mj_forward(self.model, self.data)
         return self._report(collisions)
