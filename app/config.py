@@ -14,7 +14,7 @@ import numpy as np
 from behaviors.geometry import xyz_yaw
 from behaviors.settings import HOME, STAGE_TIMEOUTS, PickSettings
 from hardware.katana.model import default_model, load_model
-from hardware.nodekit.zenoh_config import SessionOptions, check_endpoint
+from hardware.nodekit.zenoh_config import SessionOptions, ZenohConfigError, check_endpoint
 
 
 class ConfigError(ValueError):
@@ -94,8 +94,11 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
     if not name or any(c in name for c in "/*$?#"):
         raise ConfigError(f"robot.name {name!r} must be one non-empty key chunk")
     z = raw.get("zenoh", {})
-    listen = tuple(check_endpoint(e) for e in _get(z, "listen", list, [], "zenoh"))
-    connect = tuple(check_endpoint(e) for e in _get(z, "connect", list, [], "zenoh"))
+    try:
+        listen = tuple(check_endpoint(e) for e in _get(z, "listen", list, [], "zenoh"))
+        connect = tuple(check_endpoint(e) for e in _get(z, "connect", list, [], "zenoh"))
+    except ZenohConfigError as exc:
+        raise ConfigError(f"zenoh: {exc}") from None
     zfile = z.get("config_file")
     zopts = SessionOptions(listen, connect, None if zfile is None else base_dir / zfile,
                            _get(z, "mode", str, "peer", "zenoh"),
