@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
-from grasp.contact import PairTable, Reject, evaluate_contacts, pair_table
+from grasp.contact import ContactResult, PairTable, Reject, evaluate_contacts, pair_table
 from grasp.frames import reference_axes
 from grasp.reach import ApproachPlane, plane_angles
 
@@ -74,17 +74,41 @@ class Support:
 
     table: float | None
     heights: Array | None
+    column_top: Array | None = None
+    """Per surface voxel, the height of the highest voxel within 1.5 voxels of it
+    horizontally: how tall the object is there."""
+
+    @staticmethod
+    def of(centres: Array, table: float | None, voxel: float) -> Support:
+        if table is None:
+            return Support(None, None, None)
+        from scipy.spatial import cKDTree
+
+        heights = centres[:, 2] - table
+        tree = cKDTree(centres[:, :2])
+        near = tree.query_ball_point(centres[:, :2], 1.5 * voxel, return_sorted=False)
+        lengths = np.array([len(n) for n in near])
+        flat = np.concatenate(near).astype(np.int64)
+        owner = np.repeat(np.arange(len(centres)), lengths)
+        top = np.full(len(centres), -np.inf)
+        np.maximum.at(top, owner, heights[flat])
+        return Support(table, heights, top)
 
     def shift_bound(self, p1: NDArray[np.int64], x: Array, config: PlannerConfig) -> Array:
-        """Per frame, how far its pad centre may need to move along z (m): 0 for a contact
-        so high above the table that no finger can reach down to it."""
+        """Per frame, how far its pad centre may need to move along z (m), over every
+        rotation: the hand reaches at most ``reach`` below P1 (its x-extent along the
+        closing axis's tilt, the pad's half-diagonal), so a contact higher than that needs
+        nothing, and a lower one at most the difference (up to :func:`shift_cap`)."""
         if self.table is None:
             return np.zeros(len(p1))
         hand = config.hand
         reach = (np.abs(x[:, 2]) * (hand.max_opening + hand.finger_thickness)
                  + math.hypot(0.5 * hand.pad_width, 0.5 * hand.pad_length)
-                 + config.table_clearance)
-        return np.where(self.heights[p1] < reach, shift_cap(config), 0.0)
+                 + config.table_clearance + 1e-4)
+        need = reach - self.heights[p1]
+        low = self.column_top[p1] < LOW_COLUMN * hand.pad_length
+        return np.where((need > 0) & low, np.minimum(need / _MOVE_STEEP, shift_cap(config)),
+                        0.0)
 
     def offsets(self, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array, cos: Array,
                 sin: Array, config: PlannerConfig) -> Array | None:
@@ -93,7 +117,23 @@ class Support:
             return None
         zz = cos * z0[:, 2][None, :] + sin * y0[:, 2][None, :]
         yz = cos * y0[:, 2][None, :] - sin * z0[:, 2][None, :]
-        return pad_offset(self.heights[p1][None, :], x[:, 2][None, :], yz, zz, config)
+        shift = pad_offset(self.heights[p1][None, :], x[:, 2][None, :], yz, zz, config)
+        bound = self.shift_bound(p1, x, config)[None, :]
+        return np.where(np.abs(shift) <= bound + 1e-12, shift, 0.0)
+
+
+_STEEP = 0.2
+"""Approaches with a smaller up-component (|z·up|) do not move their pads: moving along a
+nearly horizontal approach hardly lifts the hand."""
+
+
+LOW_COLUMN = 0.8
+"""**[ext]** Pads move along the approach only where the object is lower than this fraction
+of the pad's length (its local column top): there no contact is high enough for a centred
+pad to clear the table and still hold the object's body (docs/method.md)."""
+_MOVE_STEEP = 0.7
+"""Pads move fully only on approaches at least this steep (|z·up|, about 45°); shallower
+ones within the rows their frame keeps (:meth:`Support.shift_bound`)."""
 
 
 def shift_cap(config: PlannerConfig) -> float:
@@ -120,7 +160,7 @@ def pad_offset(height: Array, xz: Array, yz: Array, zz: Array, config: PlannerCo
            + np.minimum(zz * 0.5 * hand.pad_length,
                         -zz * (0.5 * hand.pad_length + hand.approach_distance + hand.palm_depth)))
     deficit = config.table_clearance + 1e-4 - (height + low)
-    steep = np.abs(zz) > 0.2
+    steep = np.abs(zz) > _STEEP
     with np.errstate(divide="ignore", invalid="ignore"):
         shift = np.where(steep & (deficit > 0), deficit / np.where(steep, zz, 1.0), 0.0)
     return np.where(np.abs(shift) <= shift_cap(config), shift, 0.0)
@@ -130,10 +170,11 @@ def _rotation_steps(config: PlannerConfig) -> Array:
     return np.arange(config.rotations) * (2 * np.pi / config.rotations)
 
 
-def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig, support: Support
-                 ) -> tuple[NDArray[np.int8], PairTable]:
+def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig, support: Support,
+                 rows_shift: Array | None = None) -> tuple[NDArray[np.int8], PairTable]:
     return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, config,
-                      shift=support.shift_bound(frames.p1, frames.x, config))
+                      shift=support.shift_bound(frames.p1, frames.x, config),
+                      rows_shift=rows_shift)
 
 
 def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
@@ -149,26 +190,63 @@ def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
 _FIELDS = ("f1", "width", "contacts", "reject", "near")
 
 
-def _grid(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
-          config: PlannerConfig, support: Support) -> Candidates:
-    """Every group × every rotation step. Without a table the pad rectangle is symmetric,
-    so the contact term at θ + π equals that at θ: half the rotations are evaluated."""
+def _grid(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
+          frame_ids: NDArray[np.int64], config: PlannerConfig, support: Support) -> Candidates:
+    """Every group × every rotation step.
+
+    With the pads centred the pad rectangle is symmetric, so the contact term at θ + π
+    equals that at θ: half the rotations are evaluated. The candidates whose pads move
+    along the approach (:func:`pad_offset`, a minority: low contacts, steep approaches)
+    are then evaluated again, each on its own, with the rows their moved pads reach.
+    """
     angles = _rotation_steps(config)
     count = len(angles)
-    half = count // 2 if (count % 2 == 0 and support.table is None) else count
-    cos, sin = np.cos(angles[:half])[:, None], np.sin(angles[:half])[:, None]
-    p1, x = frames.p1[frame_ids], frames.x[frame_ids]
-    offset = support.offsets(p1, x, frames.z0[frame_ids], frames.y0[frame_ids], cos, sin, config)
-    res = evaluate_contacts(pairs, normals, x, cos, sin, config, offset=offset)
+    half = count // 2 if count % 2 == 0 else count
+    x = frames.x[frame_ids]
+    res = evaluate_contacts(pairs, normals, x, np.cos(angles[:half])[:, None],
+                            np.sin(angles[:half])[:, None], config)
     values = [getattr(res, f) for f in _FIELDS]
-    if offset is None:
-        offset = np.zeros_like(res.f1)
     if half != count:
         values = [np.concatenate([v, v]) for v in values]
-        offset = np.concatenate([offset, offset])
     f1, width, contacts, reject, near = (v.reshape(-1) for v in values)
-    return Candidates(np.tile(frame_ids, count), np.repeat(angles, len(frame_ids)),
-                      f1, width, contacts, reject, near, offset.reshape(-1))
+    frame = np.tile(frame_ids, count)
+    angle = np.repeat(angles, len(frame_ids))
+    offset = np.zeros(len(frame))
+    if support.table is not None:
+        p1 = frames.p1[frame_ids]
+        shift = support.offsets(p1, x, frames.z0[frame_ids], frames.y0[frame_ids],
+                                np.cos(angles)[:, None], np.sin(angles)[:, None], config)
+        moved = np.flatnonzero(shift.reshape(-1) != 0)
+        if moved.size:
+            offset[moved] = shift.reshape(-1)[moved]
+            again = _moved(centres, normals, frames, frame_ids, shift, config, support)
+            for f, column in zip(_FIELDS, (f1, width, contacts, reject, near), strict=True):
+                column[moved] = getattr(again, f).reshape(-1)[moved]
+    return Candidates(frame, angle, f1, width, contacts, reject, near, offset)
+
+
+def _moved(centres: Array, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
+           shift: Array, config: PlannerConfig, support: Support) -> ContactResult:
+    """The contact term at every rotation (R×G, as ``shift``) of the frames that have a
+    moved candidate, with the rows their moved pads reach (elsewhere: rejected)."""
+    angles = _rotation_steps(config)
+    groups = np.flatnonzero((shift != 0).any(axis=0))
+    ids = frame_ids[groups]
+    sub = Frames(frames.p1[ids], frames.x[ids], frames.z0[ids], frames.y0[ids])
+    code, pairs = _frame_pairs(centres, sub, config, support)
+    shape = shift.shape
+    out = ContactResult(np.full(shape, np.inf), np.full(shape, np.nan),
+                        np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int8),
+                        None, np.full(shape, np.nan))
+    out.reject[:, groups] = code[None, :]
+    live = np.flatnonzero(code == Reject.NONE)
+    if live.size == 0:
+        return out
+    res = evaluate_contacts(pairs, normals, sub.x[live], np.cos(angles)[:, None],
+                            np.sin(angles)[:, None], config, offset=shift[:, groups[live]])
+    for f in _FIELDS:
+        getattr(out, f)[:, groups[live]] = getattr(res, f)
+    return out
 
 
 def _explicit(pairs: PairTable, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
@@ -254,11 +332,12 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     ``table``: the support plane z = table (m, cloud frame), for the pads' offsets along
     the approach (fingertip grasps, :func:`pad_offset`); None: pads centred on P1.
     """
-    support = Support(table, None if table is None else centres[:, 2] - table)
+    support = Support.of(centres, table, config.voxel_size)
     x = -normals
     z0, y0 = reference_axes(x, gravity)
     frames = Frames(np.arange(len(centres)), x, z0, y0)
-    code, sub = _frame_pairs(centres, frames, config, support)
+    code, sub = _frame_pairs(centres, frames, config, support,
+                             rows_shift=None if plane is not None else np.zeros(len(frames)))
     live = np.flatnonzero(code == Reject.NONE)
     dead = np.flatnonzero(code != Reject.NONE)
     per_frame = config.rotations if plane is None else 2
@@ -270,7 +349,7 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     if live.size == 0:
         return frames, out
     if plane is None:
-        return frames, out.join(_grid(sub, normals, frames, live, config, support))
+        return frames, out.join(_grid(sub, centres, normals, frames, live, config, support))
 
     n_v, defined = plane.normals(centres[live])
     cos_snap = math.cos(config.arm_axis_snap)

@@ -77,8 +77,8 @@ def hand_collides(
         ax, z = np.abs(local[:, 0]), local[:, 2]
         slab = np.abs(local[:, 1]) <= y_lim
 
-        def along_z(b, z=z, sl=sl):
-            return (z >= (b.lo[sl, 2] - m)[:, None]) & (z <= (b.hi[sl, 2] + m)[:, None])
+        def along_z(b, z=z):  # the boxes' z-extents do not depend on the width
+            return (z >= b.lo[0, 2] - m) & (z <= b.hi[0, 2] + m)
 
         inside = (
             ((ax >= (closed.lo[sl, 0] + recess)[:, None])

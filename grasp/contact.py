@@ -75,6 +75,7 @@ def pad_reach(config: PlannerConfig, shift: Array | float = 0.0) -> tuple[Array,
 def pair_table(
     centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array,
     config: PlannerConfig, chunk_elements: int = 1 << 21, shift: Array | None = None,
+    rows_shift: Array | None = None,
 ) -> tuple[NDArray[np.int8], PairTable]:
     """Per P1, the rejection that holds at every rotation, and the pair rows of the others.
 
@@ -82,9 +83,15 @@ def pair_table(
     P1, P1 itself included; the surviving P1s are the table's groups, in order. A voxel
     within the *inscribed* circle is in the footprint whatever the rotation: one behind
     finger 1 or beyond the opening rules its P1 out at once, before any row is kept.
+    ``shift``: per P1, how far its pad centre may move along z (shrinks the inscribed
+    circle); ``rows_shift``: the same for the rows kept (grows the circumscribed circle;
+    default ``shift``).
     """
     hand = config.hand
-    r2_all, inner2_all = pad_reach(config, np.zeros(len(p1)) if shift is None else shift)
+    zero = np.zeros(len(p1))
+    _, inner2_all = pad_reach(config, zero if shift is None else shift)
+    r2_all, _ = pad_reach(config, (zero if shift is None else shift) if rows_shift is None
+                          else rows_shift)
     tau_all = finger1_tolerance(x, config)
     too_wide = hand.max_opening + width_tolerance(config) + 1e-9
     code = np.zeros(len(p1), dtype=np.int8)
@@ -194,20 +201,36 @@ def evaluate_contacts(
     row_offset = None if offset is None else offset[:, group]
     foot = footprint(pairs.a, pairs.b, cos, sin, config, row_offset)
     rotations, groups = foot.shape[0], len(start)
+    cells = rotations * groups
 
-    d1 = np.minimum.reduceat(np.where(foot, d, np.inf), start, axis=1)
+    # Finger 1 only meets rows at d ≤ δ (its contacts, or something behind it); finger 2's
+    # contacts lie beyond. P1 itself (d = 0, in every footprint) keeps each group among
+    # the near rows.
+    d_row = pairs.d
+    low_rows = np.flatnonzero(d_row <= delta)
+    far_rows = np.flatnonzero(d_row > delta)
+    low_group = group[low_rows]
+    low_start = np.searchsorted(low_group, np.arange(groups))
+    foot_low = foot[:, low_rows]
+    d_low = d_row[low_rows][None, :]
+    d1 = np.minimum.reduceat(np.where(foot_low, d_low, np.inf), low_start, axis=1)
     d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
-    near = foot & (d <= d1[:, group] + delta)
-    far = foot & (d >= d2[:, group] - delta)
-    far &= ~near
-    count1 = np.add.reduceat(near, start, axis=1)
-    count2 = np.add.reduceat(far, start, axis=1)
-    r, e = np.nonzero(far)
-    sums = np.zeros((rotations * groups, 3))
-    if r.size:
-        np.add.at(sums, r * groups + group[e], normals[pairs.voxel[e]])
+    count1 = np.add.reduceat(foot_low & (d_low <= d1[:, low_group] + delta), low_start, axis=1)
+    hit = foot[:, far_rows] & (d_row[far_rows] >= d2[:, group[far_rows]] - delta)
+    r, e = np.nonzero(hit)
+    # Hits come rotation by rotation, rows in group order: each candidate's are contiguous,
+    # so one reduceat gives finger 2's contact count and normal sum per candidate.
+    cell = r * groups + group[far_rows[e]]
+    count2 = np.zeros(cells)
+    sums = np.zeros((cells, 3))
+    if cell.size:
+        first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+        owner = cell[first]
+        count2[owner] = np.diff(np.r_[first, cell.size])
+        sums[owner] = np.add.reduceat(normals[pairs.voxel[far_rows]][e], first, axis=0)
+    count2 = count2.reshape(rotations, groups)
     sums = sums.reshape(rotations, groups, 3)
-    contacts = (count1 + count2).astype(np.int64)
+    contacts = np.rint(count1 + count2).astype(np.int64)
     length = np.linalg.norm(sums, axis=-1)
     facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
     width = d2 - d1

@@ -29,6 +29,8 @@ def drop_far_clusters(cloud: OrientedCloud, cell: float = CELL
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
+    if float(np.ptp(cloud.points, axis=0).max()) <= FAR:
+        return cloud, None  # every cluster lies within FAR of every other: nothing is far
     keys = np.floor(cloud.points / cell).astype(np.int64)
     cells, of_point = np.unique(keys, axis=0, return_inverse=True)
     of_point = of_point.reshape(-1)
