@@ -3,6 +3,8 @@
     python -m hardware.katana.bench [--json] [--only NAME ...] [--reads N] [--poses N]
         [--seconds S] [--moves N] [--stops N] [--read-timeout S]
 
+- `refusal`: a move refused with the firmware error frame: driver time to the named
+  refusal, and the command line's whole run until exit 1 (target ≤ 1 s).
 - `safety`: on a line where the emulator corrupts 0 %, 10 % or 30 % of its replies (and
   30 % with 5 % lost): the fraction of moves that reach their target, and the stop
   latency (from the `stop()` call until every motor is confirmed still by reading back),
@@ -40,12 +42,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @contextlib.contextmanager
-def emulator_process(*flags: str) -> Iterator[str]:
-    """`python -m sim_stubs.katana --pty --calibrated FLAGS` as its own process (its
+def emulator_process(*flags: str, calibrated: bool = True) -> Iterator[str]:
+    """`python -m sim_stubs.katana --pty [--calibrated] FLAGS` as its own process (its
     command line, INTERFACES.md); yields the pty path."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cal = ["--calibrated"] if calibrated else []
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", "--pty", "--calibrated", *flags],
+        [sys.executable, "-m", "sim_stubs.katana", "--pty", *cal, *flags],
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
@@ -160,6 +163,57 @@ def bench_safety(moves: int, stops: int, read_timeout: float) -> dict[str, Any]:
     }
 
 
+def bench_refusal(n: int) -> dict[str, Any]:
+    """A move the arm refuses with the firmware's error frame (not calibrated): the time
+    until the driver raises the named refusal, and the whole command line's run (Python
+    start-up included) until it exits 1 (target ≤ 1 s)."""
+    from .errors import NotCalibrated
+
+    times = []
+    with emulator_process("--refuse-style", "error", calibrated=False) as path:
+        with Katana.open(path) as arm:
+            for _ in range(n):
+                t0 = time.perf_counter()
+                try:
+                    arm.move_joints([0.0, 1.0, 0.0, 0.0, 0.0])
+                except NotCalibrated:
+                    times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "hardware.katana",
+                "--port",
+                path,
+                "move",
+                "0",
+                "1",
+                "0",
+                "0",
+                "0",
+            ],
+            cwd=ROOT,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        cli = time.perf_counter() - t0
+    ms = np.array(times) * 1e3 if times else np.array([np.nan])
+    return {
+        "refusals": len(times),
+        "of": n,
+        "driver_median_ms": float(np.median(ms)),
+        "driver_max_ms": float(np.max(ms)),
+        "cli_exit_code": out.returncode,
+        "cli_stderr_lines": len(out.stderr.strip().splitlines()),
+        "cli_s": cli,
+        "target_s": 1.0,
+        "met": bool(len(times) == n and out.returncode == 1 and cli <= 1.0),
+    }
+
+
 def bench_ik(n: int) -> dict[str, Any]:
     model = default_model()
     rng = np.random.default_rng(0)
@@ -256,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--only",
         action="append",
-        choices=("encoder_read", "ik", "node_state", "node_state_45ms_reads", "safety"),
+        choices=("encoder_read", "ik", "node_state", "node_state_45ms_reads", "safety", "refusal"),
         help="run only these benchmarks (repeatable)",
     )
     ap.add_argument("--reads", type=int, default=500)
@@ -279,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         "node_state": lambda: bench_node_state(args.seconds),
         "node_state_45ms_reads": lambda: bench_node_state_real_latency(args.seconds),
         "safety": lambda: bench_safety(args.moves, args.stops, args.read_timeout),
+        "refusal": lambda: bench_refusal(20),
     }
     results = {}
     for name, fn in benches.items():

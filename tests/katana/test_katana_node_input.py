@@ -133,9 +133,10 @@ def test_a_flood_of_queries_is_bounded_and_every_query_answered(node_rig) -> Non
             timeout=60,
         )
         peak, ours_peak = max(peak, threading.active_count()), max(ours_peak, ours())
+    deadline = time.monotonic() + 60
     while not done.wait(0.05):
         peak, ours_peak = max(peak, threading.active_count()), max(ours_peak, ours())
-        assert len(replies) <= n
+        assert time.monotonic() < deadline, f"only {len(replies)} of {n} queries answered"
     statuses = {body["status"] for _, body in replies}
     codes = [body["code"] for _, body in replies]
     assert statuses <= {"succeeded", "rejected"}, statuses
