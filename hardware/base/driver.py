@@ -153,6 +153,8 @@ class PioneerBase:
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
         self._open = False  # the ARCOS session is open (SIPs expected)
+        self._ready = False  # ... and the handshake finished (what `connected` says)
+        self._sessions = 0
         self._closing = False
         self._error: str | None = None
         self._reconnects = 0
@@ -298,9 +300,13 @@ class PioneerBase:
         with self._lock:
             motors = self._motion.motors
             self._motion.v_mm = self._motion.w_deg = None
-            self._error = None
         if motors:
             self._write(codec.command(Cmd.ENABLE, 1))
+        with self._lock:
+            self._error = None
+            self._reconnects += self._sessions > 0
+            self._sessions += 1
+            self._ready = True
         log.info(
             "base: connected to %s (%s %s)",
             *(identity.name, identity.robot_class, identity.subclass),
@@ -353,7 +359,7 @@ class PioneerBase:
             if self._port_ok:
                 log.warning("base: port %s failed: %s", self.link.url, e)
             self._port_ok = False
-            self._open = False
+            self._open = self._ready = False
             self._error = f"port {self.link.url} failed: {e}"
         if self._stop.wait(self.reconnect_interval):
             return
@@ -432,7 +438,7 @@ class PioneerBase:
                 return
             if is_open and silent > self.silence_timeout:
                 with self._lock:
-                    self._open = False
+                    self._open = self._ready = False
                     self._error = f"base silent: no SIP for {silent:.1f} s"
                 log.warning("base: %s; reconnecting", self._error)
                 is_open = False
@@ -449,8 +455,6 @@ class PioneerBase:
                 self._error = f"base lost: {e}"
             self._stop.wait(self.reconnect_interval)
             return
-        with self._lock:
-            self._reconnects += 1
         log.info("base: reconnected")
 
     def _write(self, packet: bytes, quiet: bool = False) -> None:
@@ -469,7 +473,7 @@ class PioneerBase:
     @property
     def connected(self) -> bool:
         with self._lock:
-            return self._open
+            return self._open and self._ready
 
     def odometry(self) -> Odometry | None:
         with self._lock:
@@ -496,7 +500,7 @@ class PioneerBase:
                 0 if s is None else s.stall_bumpers & 0xFEFE,
                 bool(s and s.motors_enabled),
                 bool(s and s.moving),
-                self._open,
+                self._open and self._ready,
                 self._error,
                 self._reconnects,
                 self._reader_codec.stats.bad_checksums,

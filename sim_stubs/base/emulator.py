@@ -136,6 +136,11 @@ class PioneerEmulator:
         with self._lock:
             return (self._odom[0], self._odom[1], self._odom[2])
 
+    def set_odometry_pose(self, x: float, y: float, theta: float) -> None:
+        """Preset what the encoders have integrated (as if the base had driven there)."""
+        with self._lock:
+            self._odom = [float(x), float(y), wrap(float(theta))]
+
     def velocity(self) -> tuple[float, float]:
         """True (v m/s, w rad/s)."""
         with self._lock:

@@ -74,10 +74,14 @@ class Drive:
         self.w_target = max(-self.limits.w_max, min(self.limits.w_max, w))
 
     def move(self, distance: float) -> None:
+        """A distance move replaces the velocity set-point (0 once it is done)."""
         self.move_left = distance
+        self.v_target = 0.0
 
     def head(self, heading: float) -> None:
+        """A heading move replaces the rotational set-point (0 once it is done)."""
         self.head_target = wrap(heading)
+        self.w_target = 0.0
 
     def stop(self) -> None:
         self.v_target = self.w_target = 0.0

@@ -164,3 +164,16 @@ def test_mute_robot_gives_no_answer() -> None:
             PioneerBase.open(server_path)
     finally:
         emu.close()
+
+
+def test_odometry_unwraps_the_15_bit_counters(emulated_base) -> None:
+    base, emu = emulated_base()
+    emu.set_odometry_pose(15.75, -15.8, 0.0)  # XPOS wraps at 32768 × 0.485 mm = 15.89 m
+    start = base.wait_odometry(base.wait_odometry().seq + 2, 2.0)
+    assert start.x == pytest.approx(15.75 - 32768 * 0.485e-3, abs=1e-3)  # first read signed
+    base.motors(True)
+    base.set_velocity(0.5, 0.0)
+    wait_until(lambda: emu.odometry_pose()[0] > 16.2, 10, "the wrap to be crossed")
+    o = base.wait_odometry(base.wait_odometry().seq, 2.0)
+    assert o.x - start.x == pytest.approx(emu.odometry_pose()[0] - 15.75, abs=0.05)
+    assert max(abs(d) for d in o.delta[:2]) < 0.1  # no jump of a wrap in any increment

@@ -123,6 +123,21 @@ def test_head_and_rvel_limits(emu: PioneerEmulator) -> None:
     assert v == pytest.approx(1.5) and w == pytest.approx(math.radians(300))  # CONFIG maxima
 
 
+def test_head_and_move_replace_the_velocity_set_points(emu: PioneerEmulator) -> None:
+    """Seen with ARIA: RVEL 30, then HEAD 90 must not resume turning at 30 deg/s once
+    the heading is reached (nor VEL resume after a MOVE)."""
+    c = Client(emu)
+    c.connect()
+    c.send(codec.command(Cmd.RVEL, 30), codec.command(Cmd.VEL, 200))
+    emu.step(1.0)
+    c.send(codec.command(Cmd.HEAD, 90), codec.command(Cmd.MOVE, 100))
+    for _ in range(12):
+        emu.step(0.5)
+        c.send(codec.frame(Cmd.PULSE))
+    assert emu.velocity() == (0.0, 0.0)
+    assert emu.odometry_pose()[2] == pytest.approx(math.pi / 2, abs=math.radians(1))
+
+
 def test_bad_checksum_and_oversize_count_ignored(emu: PioneerEmulator) -> None:
     c = Client(emu)
     c.connect()
