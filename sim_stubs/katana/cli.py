@@ -111,6 +111,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.calibration_time,
         read_latency=args.read_latency,
     )
+    done = threading.Event()  # handlers first: a SIGTERM right after the first line ends cleanly
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: done.set())
     if args.pty:
         print(firmware.serve_pty(), flush=True)
     else:
@@ -120,9 +123,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"katana emulator: cannot listen on {args.host}:{args.tcp}: {e}", file=sys.stderr)
             return 1
         print(f"socket://{args.host}:{port}", flush=True)
-    done = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: done.set())
     while not done.wait(0.5):
         pass
     firmware.close()

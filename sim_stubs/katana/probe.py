@@ -3,7 +3,12 @@ reply payload back, and a manual clock to drive the emulated time by hand."""
 
 from __future__ import annotations
 
+import os
+import select
 import struct
+import subprocess
+import sys
+from pathlib import Path
 
 from .constants import ERROR_FLAG
 from .firmware import KatanaFirmware
@@ -64,3 +69,26 @@ def motor(firmware: KatanaFirmware, sid: int) -> tuple[int, int, int]:
     """(msf, position, velocity) of motor `sid` through `D`."""
     d = ask(firmware, bytes((ord("D"), sid)))
     return d[2], *struct.unpack(">hh", d[3:7])
+
+
+def launch(*flags: str, timeout: float = 20.0) -> tuple[subprocess.Popen[str], str]:
+    """Start ``python -m sim_stubs.katana FLAGS`` (from this checkout); the process and its
+    first stdout line (the pty path or ``socket://…``), read within `timeout` s. The caller
+    terminates the process. RuntimeError if no line came in time."""
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_stubs.katana", *flags],
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    line = proc.stdout.readline().strip() if ready else ""
+    if not line:
+        proc.kill()
+        proc.wait(10)
+        raise RuntimeError(f"the emulator printed nothing in {timeout} s: {flags}")
+    return proc, line

@@ -16,7 +16,7 @@ import pytest
 import serial
 
 from sim_stubs.katana import request_frame
-from sim_stubs.katana.probe import check, set_motor
+from sim_stubs.katana.probe import check, launch, set_motor
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -26,16 +26,9 @@ Z_REPLY = bytes.fromhex("7a e3 81")
 @contextmanager
 def emulator(*flags: str) -> Iterator[str]:
     """The CLI running with `flags`; yields its first stdout line."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", *flags],
-        cwd=ROOT,
-        env=ENV,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc, line = launch(*flags)
     try:
-        yield proc.stdout.readline().strip()  # type: ignore[union-attr]
+        yield line
     finally:
         proc.terminate()
         assert proc.wait(10) == 0

@@ -14,7 +14,6 @@ import os
 import socket
 import struct
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,9 +21,17 @@ from pathlib import Path
 import pytest
 
 from sim_stubs.katana import Faults, KatanaFirmware, request_frame
-from sim_stubs.katana.probe import ManualClock, ask, encoders, flags, motor, refused, set_motor
+from sim_stubs.katana.probe import (
+    ManualClock,
+    ask,
+    encoders,
+    flags,
+    launch,
+    motor,
+    refused,
+    set_motor,
+)
 
-ROOT = Path(__file__).resolve().parents[2]
 POLL = 0.3  # s: KNI's polling period in the stop search
 # 6M180 (configfiles300): SID, search direction, encoder offset, position after, speed after
 KNI_MOTORS = {
@@ -256,15 +263,8 @@ KNI_READ = {ord("B"): 3, ord("T"): 2, ord("X"): 181, ord("C"): 3, ord("D"): 8, o
 @pytest.fixture
 def emulator_tcp() -> Iterator[socket.socket]:
     """`python -m sim_stubs.katana --tcp PORT --refuse-style error` and a connected socket."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", "--tcp", "0", "--refuse-style", "error"],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    proc, url = launch("--tcp", "0", "--refuse-style", "error")
     try:
-        url = proc.stdout.readline().strip()  # type: ignore[union-attr]
         host, port = url.removeprefix("socket://").split(":")
         with socket.create_connection((host, int(port)), timeout=5.0) as sock:
             yield sock
@@ -321,15 +321,9 @@ def test_kni_tcp_error_frames_and_the_link_goes_on(emulator_tcp: socket.socket) 
 )
 def test_real_kni_client(mode: str, config: str, flags: list[str]) -> None:
     cfg = Path(os.environ["KNI_DIR"]) / f"configfiles{config}" / "katana6M180.cfg"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_stubs.katana", "--tcp", "0", *flags],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    proc, url = launch("--tcp", "0", *flags)
     try:
-        port = proc.stdout.readline().strip().rsplit(":", 1)[1]  # type: ignore[union-attr]
+        port = url.rsplit(":", 1)[1]
         deadline = time.monotonic() + 240
         out = subprocess.run(
             [os.environ["KNI_WITNESS"], port, str(cfg), mode],
