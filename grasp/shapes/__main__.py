@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from grasp.cliutil import OneLineParser, fail
+from common.cli import OneLineParser, fail
 from grasp.ply import write_ply
 from grasp.shapes import DEFAULT_POINTS, SHAPES, make_shape
 
