@@ -379,7 +379,8 @@ class Daemon:
         self._check_health()
         a = self.active
         if a is not None:
-            a.inputs.write(pose=self._pose()[0], estop=self.gate.engaged,
+            pose, cov = self._pose()
+            a.inputs.write(pose=pose, pose_cov=cov, estop=self.gate.engaged,
                            drivers_ok=not self.gate.down())
             a.tree.tick()
             if a.state == "accepted":

@@ -122,8 +122,11 @@ def _child(conn: Any, fn: Callable[..., Any], args: tuple[Any, ...]) -> None:
     def say(fraction: float, message: str) -> None:
         conn.send(("progress", float(fraction), str(message)))
 
-    conn.send(("outcome", _run(fn, args, say, None)))
-    conn.close()
+    try:
+        conn.send(("outcome", _run(fn, args, say, None)))
+        conn.close()
+    except (BrokenPipeError, EOFError, OSError):
+        pass  # the job was cancelled: nobody listens any more
 
 
 class ProcessJob:

@@ -62,5 +62,6 @@ class PickSettings:
     grasp_retries: int = 2
     timeouts: dict[str, float] = field(default_factory=lambda: dict(STAGE_TIMEOUTS))
     planner_top: int = 10
+    model_sigma: float = 0.003  # m, 1σ of the model's position in map (F3's model error)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

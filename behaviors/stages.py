@@ -17,7 +17,7 @@ from . import geometry as geo
 from .pending import Outcome, ProcessJob
 from .stage import Script, Stage
 from .task import PickTask
-from .work import PlannedGrasp, build_cloud, plan_grasps
+from .work import PlannedGrasp, StanceSpec, build_cloud, plan_grasps
 
 R, W = Access.READ, Access.WRITE
 
@@ -159,11 +159,14 @@ def stance_for(target: np.ndarray, base_pose: tuple[float, float, float],
 
 class PlanGrasp(Stage):
     """Plans grasps on the model in a worker process. The stance is where the base will
-    stand (its current pose when there is no base); F3 = the arm's reach from there.
+    stand (its current pose when there is no base). F3: with a base, the full term at the
+    stance with the covariance the EKF predicts there after the drive (docs/f3.md);
+    without, the arm's reach alone.
     Grasps in `excluded` (failed before) are left out."""
 
     stage = "plan"
-    keys = {"cloud": R, "pose": R, "target": R, "excluded": R, "grasp": W, "stance": W}
+    keys = {"cloud": R, "pose": R, "pose_cov": R, "target": R, "excluded": R, "grasp": W,
+            "stance": W}
 
     def script(self) -> Script:
         s = self.settings
@@ -172,9 +175,18 @@ class PlanGrasp(Stage):
         stance = (stance_for(np.asarray(self.bb.get("target")), here, s.standoff)
                   if self.port.has_base() else here)
         table = s.table if s.table is not None else float(np.min(points[:, 2]))
+        spec = None
+        if self.port.has_base():
+            from hardware.base.ekf import predict_covariance
+            from hardware.katana.kinematics import mount_pose
+
+            p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+            spec = StanceSpec(stance, s.base_from_plate @ mount_pose(s.arm_model),
+                              predict_covariance(p_now, here, stance),
+                              np.eye(3) * s.model_sigma ** 2)
         job = ProcessJob(plan_grasps, points, normals, table, _arm_in_map(self, stance),
                          list(self.get("excluded", [])), s.planner_top, s.approach, s.lift,
-                         name="plan")
+                         spec, name="plan")
         out = yield job
         grasps: list[PlannedGrasp] = self.require(out, "no_grasp")
         self.bb.set("grasp", grasps[0])

@@ -114,7 +114,7 @@ def guarded(ctx: Context, child: Behaviour) -> Behaviour:
 class Inputs:
     """The daemon's blackboard client of one task: the keys it writes before each tick."""
 
-    KEYS = ("task", "pose", "estop", "drivers_ok", "report", "failure")
+    KEYS = ("task", "pose", "pose_cov", "estop", "drivers_ok", "report", "failure")
 
     def __init__(self, ctx: Context) -> None:
         self.ns = ctx.ns

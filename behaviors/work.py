@@ -57,15 +57,31 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     return np.array(result.cloud.points), np.array(result.cloud.normals)
 
 
+@dataclass(frozen=True, eq=False)
+class StanceSpec:
+    """Where the base will stand and how well it will know it: η = (x, y, θ) in map,
+    the arm's base frame in base_link (4×4), the base covariance the EKF predicts at η
+    and the model's position covariance (3×3 each, map)."""
+
+    eta: tuple[float, float, float]
+    base_from_arm: np.ndarray
+    base_covariance: np.ndarray
+    model_covariance: np.ndarray
+
+
 def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                 arm_in_map: np.ndarray, excluded: Sequence[np.ndarray], top: int,
-                approach: float, lift: float, say: Progress) -> list[PlannedGrasp]:
-    """Ranked grasps on the cloud (map) that the arm reaches from `arm_in_map` (F3 = the
-    Katana's reach) together with their pre-grasp (`approach` m back along the approach)
-    and lift (`lift` m up) poses, without those `same_grasp` as an excluded pose.
+                approach: float, lift: float, stance: StanceSpec | None,
+                say: Progress) -> list[PlannedGrasp]:
+    """Ranked grasps on the cloud (map) that the arm reaches from `arm_in_map` together
+    with their pre-grasp (`approach` m back along the approach) and lift (`lift` m up)
+    poses, without those `same_grasp` as an excluded pose. F3: with a `stance`, the full
+    term (docs/f3.md: the joint correction the base's and the model's predicted errors
+    call for, `KatanaReach.at_stance`); without, the reach alone (a fixed base).
     Failed("no_grasp", the planner's reason) when none is left."""
     from grasp import OrientedCloud, plan
     from grasp.cloud import CloudError
+    from grasp.uncertainty import Stance
     from hardware.katana.reach import KatanaReach
 
     from .geometry import same_grasp
@@ -73,7 +89,12 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
     say(0.05, f"planning on {len(points)} oriented points")
     try:
         cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
-        reach = KatanaReach(np.asarray(arm_in_map, float))
+        if stance is None:
+            reach = KatanaReach(np.asarray(arm_in_map, float))
+        else:
+            reach = KatanaReach.at_stance(Stance(np.asarray(stance.eta, float),
+                                                 stance.base_from_arm, stance.base_covariance,
+                                                 stance.model_covariance))
         result = plan(cloud, table=table, reach=reach, top=4 * top + len(excluded))
     except (CloudError, ValueError) as exc:
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None

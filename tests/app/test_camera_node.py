@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from app.harness import free_endpoint
+from app.harness import free_endpoint, wait_until
 from hardware.camera.client import CameraClient, CaptureError, decode_reply
 from hardware.camera.keys import Intrinsics
 from hardware.camera.node import CameraError, CameraNode, VideoSource, load_intrinsics
@@ -40,18 +40,15 @@ def sessions():
 def _serve(sessions, source, intr):
     node = CameraNode(source, intr, sessions[0], "cam1")
     node.start()
-    return node, CameraClient(sessions[1], "cam1")
+    client = CameraClient(sessions[1], "cam1")
+    wait_until(lambda: client.present(0.5), 10.0, "camera node seen by the client")
+    return node, client
 
 
 def test_capture_round_trip(frames, sessions):
     intr = Intrinsics(64, 48, 60.0, 60.0, 31.5, 23.5)
     node, client = _serve(sessions, VideoSource(frames), intr)
     try:
-        import time
-
-        deadline = time.monotonic() + 10
-        while not client.present(0.5) and time.monotonic() < deadline:
-            pass
         shots = [client.capture(5.0) for _ in range(4)]  # the sequence rewinds at its end
         assert [int(s.image[0, 0, 1]) for s in shots] == [40, 80, 120, 40]
         assert shots[0].intrinsics == intr and shots[0].image.shape == (48, 64, 3)
