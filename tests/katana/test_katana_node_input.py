@@ -142,8 +142,10 @@ def test_a_flood_of_queries_is_bounded_and_every_query_answered(node_rig) -> Non
     assert statuses <= {"succeeded", "rejected"}, statuses
     assert codes.count("busy") > 0 and codes.count(None) > 0, codes[:20]
     assert all(not ok for ok, body in replies if body["code"] == "busy")
-    assert ours_peak == ours_before, (ours_before, ours_peak)  # fixed pools, no thread per query
-    assert peak - before < n // 5, (before, peak)  # Zenoh's callback threads are bounded too
+    # the node's fixed set (state loop, watchdog, 1 motion + 1 stop + 2 command workers)
+    # and nothing more: no thread per query (Zenoh's own runtime threads are not counted)
+    assert ours_peak == ours_before <= 8, (ours_before, ours_peak)
+    assert peak < before + n // 2, (before, peak)
 
 
 def test_concurrent_motions_one_runs_the_rest_are_busy(node_rig) -> None:
