@@ -3,10 +3,11 @@ kmlBase / kmlMotBase / kmlExt calls, as docs/katana.md describes them) replayed 
 clock, KNI's TCP transport (one read per reply, the 3-byte error frame, the raw error-text
 request) against the emulator's CLI, and, when a KNI build is at hand, KNI itself.
 
-The real-KNI test runs only with KNI_WITNESS=/path/to/client (a small C++ program linking KNI,
-called as `client PORT CONFIG MODE`, exit 0 when every check passed) and KNI_DIR=/path/to/KNI_4.3.0
-(for its configfiles300/ and configfiles400/); neither is part of this repository, and the test
-is skipped without them."""
+The real-KNI test runs only with KNI_WITNESS=/path/to/client (a small C++ program linking
+KNI, called as `client PORT|serial CONFIG MODE`, exit 0 when every check passed) and
+KNI_DIR=/path/to/KNI_4.3.0 (for its configfiles300/ and configfiles400/), and over the serial
+transport also KNI_SHIM (an LD_PRELOAD library opening $KNI_TTY for KNI's /dev/ttyS9). None
+of them is part of this repository; the test is skipped without them."""
 
 from __future__ import annotations
 
@@ -14,7 +15,6 @@ import os
 import socket
 import struct
 import subprocess
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -301,35 +301,47 @@ def test_kni_tcp_error_frames_and_the_link_goes_on(emulator_tcp: socket.socket) 
 
 # ---- KNI itself ------------------------------------------------------------------------
 
+KNI_RUNS = [
+    ("ops", "300", ["--calibrated"]),
+    ("ops", "300", ["--calibrated", "--corrupt-rate", "0.1", "--seed", "1"]),
+    ("crash", "300", ["--calibrated", "--crash-motor", "1", "--crash-after-move", "0.3"]),
+    ("refuse", "300", ["--refuse-style", "error"]),
+    ("refuse", "300", []),
+    ("cal300", "300", ["--time-scale", "4"]),
+    ("cal300-crashlimits", "300", ["--time-scale", "4"]),
+    ("cal400", "400", ["--time-scale", "4"]),
+]
+
 
 @pytest.mark.slow
 @pytest.mark.skipif(
     not (os.environ.get("KNI_WITNESS") and os.environ.get("KNI_DIR")),
     reason="no KNI build given (KNI_WITNESS, KNI_DIR)",
 )
-@pytest.mark.parametrize(
-    ("mode", "config", "flags"),
-    [
-        ("ops", "300", ["--calibrated"]),
-        ("crash", "300", ["--calibrated", "--crash-motor", "1", "--crash-after-move", "0.3"]),
-        ("refuse", "300", ["--refuse-style", "error"]),
-        ("refuse", "300", []),
-        ("cal300", "300", ["--time-scale", "4"]),
-        ("cal300-crashlimits", "300", ["--time-scale", "4"]),
-        ("cal400", "400", ["--time-scale", "4"]),
-    ],
-)
-def test_real_kni_client(mode: str, config: str, flags: list[str]) -> None:
+@pytest.mark.parametrize("transport", ["tcp", "serial"])
+@pytest.mark.parametrize(("mode", "config", "flags"), KNI_RUNS)
+def test_real_kni_client(transport: str, mode: str, config: str, flags: list[str]) -> None:
+    """KNI over TCP (`client PORT CONFIG MODE`) or over its serial transport on a pty
+    (`client serial CONFIG MODE`, KNI's /dev/ttyS9 redirected to $KNI_TTY by the
+    LD_PRELOAD library in KNI_SHIM; skipped without one)."""
+    shim = os.environ.get("KNI_SHIM")
+    if transport == "serial" and not shim:
+        pytest.skip("no KNI_SHIM to put KNI's serial port on a pty")
     cfg = Path(os.environ["KNI_DIR"]) / f"configfiles{config}" / "katana6M180.cfg"
-    proc, url = launch("--tcp", "0", *flags)
+    proc, where = launch(*(["--tcp", "0"] if transport == "tcp" else ["--pty"]), *flags)
     try:
-        port = url.rsplit(":", 1)[1]
-        deadline = time.monotonic() + 240
+        env = dict(os.environ)
+        if transport == "serial":
+            env.update(KNI_TTY=where, LD_PRELOAD=str(shim))
+            port = "serial"
+        else:
+            port = where.rsplit(":", 1)[1]
         out = subprocess.run(
             [os.environ["KNI_WITNESS"], port, str(cfg), mode],
             capture_output=True,
             text=True,
-            timeout=max(deadline - time.monotonic(), 1),
+            env=env,
+            timeout=240,
         )
         assert out.returncode == 0, out.stdout
     finally:
