@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from .ekf import BasePoseEKF, MotionNoise
+from .ekf import BasePoseEKF, MotionNoise, motion_jacobians
 from .geometry import compose, relative, wrap_angle
 
 SIP_PERIOD = 0.1
@@ -130,14 +130,7 @@ def consistency(
     }
 
 
-PROFILES = (
-    ("straight", 1.0),
-    ("straight", 2.0),
-    ("straight", 5.0),
-    ("turn", 1.0),
-    ("turn", 2.0),
-    ("arc", 2.0),
-)
+PROFILES = tuple((p, d) for p in ("straight", "turn", "arc") for d in (1.0, 2.0, 5.0))
 
 
 def identify(seeds: int) -> MotionNoise:
@@ -148,8 +141,6 @@ def identify(seeds: int) -> MotionNoise:
     profile's entries normalised by its variances) is taken."""
     from scipy.optimize import nnls
 
-    from .ekf import propagate_covariance
-
     names = [f.name for f in fields(MotionNoise)]
     unit = [MotionNoise(**{n: float(n == k) for n in names}) for k in names]
     rows, target = [], []
@@ -157,11 +148,7 @@ def identify(seeds: int) -> MotionNoise:
         runs = [simulate(s, dist, profile) for s in range(seeds)]
         errors = np.array([r.error("odometry") for r in runs])
         moment = errors.T @ errors / len(runs)
-        basis = np.zeros((len(names), 3, 3))
-        for r in runs:
-            poses = np.vstack([np.zeros(3), _poses(r.increments)])
-            for k, u in enumerate(unit):
-                basis[k] += propagate_covariance(np.zeros((3, 3)), poses, u) / len(runs)
+        basis = sum(_unit_covariances(r.increments, unit) for r in runs) / len(runs)
         scale = np.sqrt(np.outer(np.diag(moment), np.diag(moment)))
         for i, j in zip(*np.triu_indices(3), strict=True):
             rows.append(basis[:, i, j] / scale[i, j])
@@ -170,12 +157,19 @@ def identify(seeds: int) -> MotionNoise:
     return MotionNoise(**{n: float(v) for n, v in zip(names, p, strict=True)})
 
 
-def _poses(increments: NDArray[np.float64]) -> NDArray[np.float64]:
-    out, pose = [], (0.0, 0.0, 0.0)
+def _unit_covariances(
+    increments: NDArray[np.float64], unit: Sequence[MotionNoise]
+) -> NDArray[np.float64]:
+    """(K, 3, 3): the covariance after `increments` from P0 = 0 with each noise model of
+    `unit` alone (the same propagation as `ekf.propagate_covariance`, batched over K)."""
+    P = np.zeros((len(unit), 3, 3))
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     for d in increments:
+        F, G = motion_jacobians(pose, d)
+        Q = np.array([G @ u.increment_covariance(d) @ G.T for u in unit])
+        P = F @ P @ F.T + Q
         pose = compose(pose, d)
-        out.append(pose)
-    return np.array(out)
+    return P
 
 
 def _eval_seeds(n: int) -> range:

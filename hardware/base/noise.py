@@ -25,10 +25,10 @@ class MotionNoise:
     m²/rad, rad²/m, rad²/rad. The defaults were identified from the base emulator's drift
     (`python -m hardware.base.bench identify`; docs/base.md)."""
 
-    along_per_m: float = 1.93e-5
+    along_per_m: float = 1.94e-5
     lateral_per_m: float = 0.0
-    heading_per_m: float = 1.78e-5
-    heading_per_rad: float = 4.05e-4
+    heading_per_m: float = 1.76e-5
+    heading_per_rad: float = 4.13e-4
     along_per_rad: float = 0.0
 
     def __post_init__(self) -> None:

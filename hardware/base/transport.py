@@ -24,12 +24,7 @@ class Link:
     def reopen(self) -> None:
         """(Re)open the port; serial.SerialException / OSError when it cannot be."""
         with self._lock:
-            if self._port is not None:
-                try:
-                    self._port.close()
-                except (OSError, serial.SerialException):
-                    pass
-                self._port = None
+            self._close_port()
             port = serial.serial_for_url(
                 self.url, baudrate=self.baudrate, timeout=self.timeout, write_timeout=1.0
             )
@@ -61,9 +56,12 @@ class Link:
 
     def close(self) -> None:
         with self._lock:
-            if self._port is not None:
-                try:
-                    self._port.close()
-                except (OSError, serial.SerialException):
-                    pass
-                self._port = None
+            self._close_port()
+
+    def _close_port(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (OSError, serial.SerialException):
+                pass
+            self._port = None

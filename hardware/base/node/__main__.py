@@ -14,16 +14,13 @@ when the base cannot be opened or does not answer at start, 2 on bad arguments.
 from __future__ import annotations
 
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 
 import serial
-import zenoh
 
 from common.cli import OneLineParser, bounded_float
-from hardware.nodekit import zenoh_config
+from hardware.nodekit import runtime, zenoh_config
 
 from ..driver import PioneerBase
 from ..errors import BaseError
@@ -88,12 +85,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BaseError, serial.SerialException, OSError) as e:
         print(f"base node: cannot use {args.port}: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as e:
-        print(
-            f"base node: cannot open the Zenoh session: {' '.join(str(e).split())}", file=sys.stderr
-        )
+    session = runtime.open_session(config, "base node")
+    if session is None:
         base.close()
         return 1
     node = BaseNode(
@@ -107,12 +100,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ),
     )
     node.start()
-    done = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: done.set())
     print(f"base node serving {keys.prefix}", file=sys.stderr, flush=True)
-    while not done.wait(0.5):
-        pass
+    runtime.wait_for_signal()
     node.close()
     session.close()
     base.close()

@@ -2,7 +2,7 @@
 
 - `CmdVelTimeout`: a velocity put on cmd_vel holds for `timeout` s (RosAria: 0.6 s);
   when no new one comes the base is stopped, once per stream of commands.
-- `CommandWatchdog`: nodekit heartbeats bound to the client that issued the active
+- `CommandWatchdog` (nodekit): heartbeats bound to the client that issued the active
   goto; that client's silence stops the base. Another client's beats never count.
 """
 
@@ -13,7 +13,9 @@ import threading
 import time
 from collections.abc import Callable
 
-from hardware.nodekit.watchdog import Heartbeats, Watchdog
+from hardware.nodekit.watchdog import CommandWatchdog
+
+__all__ = ["CmdVelTimeout", "CommandWatchdog"]
 
 log = logging.getLogger(__name__)
 
@@ -66,39 +68,3 @@ class CmdVelTimeout:
                     self._on_timeout(time.monotonic() - last)
                 except Exception:  # noqa: BLE001 - keep watching
                     log.exception("cmd_vel timeout action failed")
-
-
-class CommandWatchdog:
-    """Heartbeats of every client and the watchdog of the active goto."""
-
-    def __init__(self, timeout: float, on_silent: Callable[[str, float], object]) -> None:
-        self.timeout = timeout
-        self.heartbeats = Heartbeats()
-        self._dog = Watchdog(self.heartbeats, timeout, on_silent)
-
-    @property
-    def enabled(self) -> bool:
-        return self.timeout > 0
-
-    def start(self) -> None:
-        self._dog.start()
-
-    def close(self) -> None:
-        self._dog.close()
-
-    def on_heartbeat(self, raw: bytes) -> None:
-        self.heartbeats.on_sample(raw)
-
-    def link_alive(self, client: str | None) -> bool:
-        if not self.enabled:
-            return True
-        if client is None:
-            return False
-        return self.heartbeats.wait_fresh(client, self.timeout, self.timeout)
-
-    def bind(self, client: str | None) -> None:
-        if self.enabled and client is not None:
-            self._dog.bind(client)
-
-    def release(self, client: str | None) -> None:
-        self._dog.release(client)
