@@ -1,18 +1,15 @@
 """The real driver against the emulator running as its own process (its command line,
 INTERFACES.md) over a real pty: joint ↔ encoder numbers computed by hand from the 6M180
 table (docs/katana.md), calibration, moves, trajectories, gripper, crash and recovery,
-stop, and the named errors for silence, corrupted replies, refusals (both error-frame
-lengths, never a recursion), a lost device and out-of-range targets."""
+stop, and the named errors for silence, corrupted replies, refusals, a lost device and
+out-of-range targets (error frames of either length: test_katana_protocol.py)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import pty
 import threading
 import time
-import tty
 
 import numpy as np
 import pytest
@@ -23,9 +20,7 @@ from hardware.katana.errors import (
     BadCrc,
     DeviceLost,
     DeviceTimeout,
-    FirmwareError,
     KatanaError,
-    LinkError,
     MotorCrashed,
     MoveAborted,
     MoveTimeout,
@@ -65,22 +60,11 @@ def ros_by_hand(encoders) -> list[float]:
     return out
 
 
-def read_retrying(arm: Katana, deadline: float = 10.0) -> tuple[int, ...]:
-    """The encoders, trying again on link errors (noisy-line tests) until `deadline` s."""
-    end = time.monotonic() + deadline
-    while True:
-        try:
-            return arm.read_encoders()
-        except LinkError:
-            if time.monotonic() > end:
-                raise
-
-
 def assert_still(arm: Katana, away_from: int | None = None) -> tuple[int, ...]:
     """Two reads 0.1 s apart agree (nothing moves); motor 1 stays away from `away_from`."""
-    a = read_retrying(arm)
+    a = arm.read_encoders()
     time.sleep(0.1)
-    b = read_retrying(arm)
+    b = arm.read_encoders()
     assert max(abs(x - y) for x, y in zip(a, b, strict=True)) <= 3, (a, b)
     if away_from is not None:
         assert abs(b[0] - away_from) > 1000, (b[0], away_from)
@@ -284,77 +268,3 @@ def test_a_lost_device_mid_move_is_named(emulator, katana, until) -> None:
     assert isinstance(errors[0], DeviceLost | DeviceTimeout), repr(errors[0])
     with pytest.raises(KatanaError):
         arm.read_encoders()
-
-
-class ErrorFrameDevice:
-    """A device on a real pty that answers every request with an error frame of
-    `length` bytes (192, then filler) and, when `text` is set, the error-text request
-    with a valid 57-byte text frame built here by hand."""
-
-    def __init__(self, length: int, text: bool) -> None:
-        self.master, slave = pty.openpty()
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
-        self._slave = slave
-        self.length, self.text = length, text
-        self.requests: list[bytes] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, daemon=True)
-        self._thread.start()
-
-    def _serve(self) -> None:
-        buf = b""
-        while not self._stop.is_set():
-            try:
-                buf += os.read(self.master, 256)
-            except OSError:
-                return
-            while len(buf) >= 3 and len(buf) >= 5 + buf[2]:
-                payload, buf = buf[3 : 3 + buf[2]], buf[5 + buf[2] :]
-                self.requests.append(payload)
-                os.write(self.master, self._answer(payload))
-
-    def _answer(self, payload: bytes) -> bytes:
-        if payload == b"\x00\x00\x00\xc1" and self.text:
-            body = bytes((193, ord("C"), 0xF6, 1)) + b"refused by test".ljust(51, b"\0")
-            return body + crc_arc(body).to_bytes(2, "big")
-        return bytes((192, payload[0], 0xFF, 0x12, 0x34))[: self.length]
-
-    def close(self) -> None:
-        self._stop.set()
-        os.close(self.master)
-        os.close(self._slave)
-
-
-def crc_arc(data: bytes) -> int:
-    """CRC-16/ARC bit by bit (reflected 0x8005 = 0xA001, init 0), independent of the driver."""
-    crc = 0
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return crc
-
-
-@pytest.mark.parametrize("length", [3, 5])
-@pytest.mark.parametrize("text", [True, False])
-def test_error_frames_of_either_length_are_one_named_error(length: int, text: bool) -> None:
-    dev = ErrorFrameDevice(length, text)
-    try:
-        arm = Katana.open(dev.path, timeout=0.2, poll_interval=0.01)
-        t0 = time.monotonic()
-        with pytest.raises(FirmwareError) as info:
-            arm.ping()
-        if text:
-            assert info.value.code == -10 and info.value.text == "refused by test"
-            assert info.value.axis == 1
-        else:  # the error-text request itself got an error frame: no recursion
-            assert info.value.code == 0 and "error text unavailable" in info.value.text
-        assert dev.requests == [b"Z", b"\x00\x00\x00\xc1"]  # once each, not retried
-        with pytest.raises(FirmwareError, match="on command 0x4e"):
-            arm.read_encoders()
-        assert len(dev.requests) == 4
-        assert time.monotonic() - t0 < 30  # a deadline, not a speed target
-        arm.close()
-    finally:
-        dev.close()

@@ -1,12 +1,17 @@
 """The KNI protocol byte for byte: CRC, the worked frames of docs/katana.md, every reply's
 decoding (with its content), fuzzing that reaches the decoders (random payloads framed
-with a valid CRC), and the transport's checks against corrupted and missing replies."""
+with a valid CRC), the transport's checks against corrupted and missing replies, and
+firmware error frames of 3 bytes (the real one) and 5 bytes, answered once, never
+recursively, from a device scripted on a real pty."""
 
 from __future__ import annotations
 
 import os
 import pty
 import struct
+import threading
+import time
+import tty
 
 import pytest
 import serial
@@ -14,8 +19,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hardware.katana import protocol as p
+from hardware.katana.arm import Katana
 from hardware.katana.crc import crc16_arc
-from hardware.katana.errors import BadCrc, BadEcho, DeviceTimeout, ShortReply
+from hardware.katana.errors import BadCrc, BadEcho, DeviceTimeout, FirmwareError, ShortReply
 from hardware.katana.transport import Transport
 
 
@@ -26,12 +32,7 @@ def test_crc_check_value() -> None:
 
 @given(st.binary(max_size=64))
 def test_crc_matches_bitwise_definition(data: bytes) -> None:
-    crc = 0
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    assert crc16_arc(data) == crc
+    assert crc16_arc(data) == crc_by_hand(data)
 
 
 @pytest.mark.parametrize(
@@ -165,6 +166,7 @@ def test_segment_uploads_are_sent_once_reads_and_targets_are_retried() -> None:
 
 
 def crc_by_hand(data: bytes) -> int:
+    """CRC-16/ARC bit by bit (reflected 0x8005 = 0xA001, init 0), independent of the driver."""
     crc = 0
     for byte in data:
         crc ^= byte
@@ -250,3 +252,67 @@ def test_one_flipped_bit_is_always_caught(request_: p.Request, body: bytes, bit:
     raw[(bit // 8) % len(raw)] ^= 1 << (bit % 8)
     with pytest.raises((BadCrc, BadEcho)):
         p.check_reply(bytes(raw), request_)
+
+
+class ErrorFrameDevice:
+    """A device on a real pty that answers every request with an error frame of
+    `length` bytes (192, then filler) and, when `text` is set, the error-text request
+    with a valid 57-byte text frame built here by hand."""
+
+    def __init__(self, length: int, text: bool) -> None:
+        self.master, slave = pty.openpty()
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        self._slave = slave
+        self.length, self.text = length, text
+        self.requests: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            try:
+                buf += os.read(self.master, 256)
+            except OSError:
+                return
+            while len(buf) >= 3 and len(buf) >= 5 + buf[2]:
+                payload, buf = buf[3 : 3 + buf[2]], buf[5 + buf[2] :]
+                self.requests.append(payload)
+                os.write(self.master, self._answer(payload))
+
+    def _answer(self, payload: bytes) -> bytes:
+        if payload == b"\x00\x00\x00\xc1" and self.text:
+            body = bytes((193, ord("C"), 0xF6, 1)) + b"refused by test".ljust(51, b"\0")
+            return body + crc_by_hand(body).to_bytes(2, "big")
+        return bytes((192, payload[0], 0xFF, 0x12, 0x34))[: self.length]
+
+    def close(self) -> None:
+        self._stop.set()
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.mark.parametrize("length", [3, 5])
+@pytest.mark.parametrize("text", [True, False])
+def test_error_frames_of_either_length_are_one_named_error(length: int, text: bool) -> None:
+    dev = ErrorFrameDevice(length, text)
+    try:
+        arm = Katana.open(dev.path, timeout=0.2, poll_interval=0.01)
+        t0 = time.monotonic()
+        with pytest.raises(FirmwareError) as info:
+            arm.ping()
+        if text:
+            assert info.value.code == -10 and info.value.text == "refused by test"
+            assert info.value.axis == 1
+        else:  # the error-text request itself got an error frame: no recursion
+            assert info.value.code == 0 and "error text unavailable" in info.value.text
+        assert dev.requests == [b"Z", b"\x00\x00\x00\xc1"]  # once each, not retried
+        with pytest.raises(FirmwareError, match="on command 0x4e"):
+            arm.read_encoders()
+        assert len(dev.requests) == 4
+        assert time.monotonic() - t0 < 30  # a deadline, not a speed target
+        arm.close()
+    finally:
+        dev.close()
