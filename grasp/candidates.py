@@ -262,6 +262,11 @@ def _explicit_with_farthest(
     group: NDArray[np.int64], angle: Array, config: PlannerConfig, support: Support,
     want_farthest: bool,
 ) -> tuple[Candidates, NDArray[np.int64] | None]:
+    if len(group) == 0:
+        empty = np.zeros(0)
+        return Candidates(np.zeros(0, dtype=np.int64), empty, empty, empty,
+                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), empty,
+                          empty), (np.zeros(0, dtype=np.int64) if want_farthest else None)
     sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
     counts = sizes[group]
     cand_of_row = np.repeat(np.arange(len(group)), counts)

@@ -99,3 +99,16 @@ def test_a_low_bar_gets_a_fingertip_grasp_from_above():
     assert best.pose[:3, 2] @ [0, 0, -1] > 0.9  # from above
     tips = best.pose[2, 3] - 0.5 * CONFIG.hand.pad_length * abs(best.pose[2, 2])
     assert tips >= -1e-9  # fingertips above the table
+
+
+def test_no_explicit_candidates_give_an_empty_answer():
+    """The arm's explicit evaluation with nothing left to evaluate (all frames rejected)."""
+    from grasp.candidates import Frames, Support, _explicit_with_farthest
+    from grasp.contact import PairTable
+
+    empty = np.zeros(0, dtype=np.int64)
+    pairs = PairTable(empty, empty, empty, np.zeros(0), np.zeros(0), np.zeros(0))
+    frames = Frames(empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    cand, far = _explicit_with_farthest(pairs, np.zeros((0, 3)), frames, empty, empty,
+                                        np.zeros(0), CONFIG, Support(None, None), True)
+    assert len(cand.frame) == 0 and far.size == 0
