@@ -6,10 +6,12 @@ pose at the arm emulator's clock, advances the world to that time and feeds the 
 back into the arm emulator:
 
 - gripper: while the gripper motor closes, the fingers' servo follows its encoder; when
-  both pads touch the object and the fingers lag behind the encoder, the motor is blocked
-  at the encoder of the fingers' real gap (``block_motor``) and the fingers squeeze with
-  their force limit; the block follows the fingers if they close further, and is removed
-  when the motor opens again or the fingers lose the object. An empty grasp closes fully.
+  both pads are about to meet the object the motor is blocked (``block_motor``) at the
+  encoder of the gap where they meet it, and once they touch it the fingers squeeze with
+  their force limit; fingers that cannot follow a closing motor (too weak, an obstacle)
+  block it where they are. The block follows the fingers if they close further, and is
+  removed when the motor opens again or the fingers close on nothing. An empty grasp
+  closes fully.
 - collisions: a robot part in the table or the object outside a grasp crashes the motor
   that drives it there (``crash_motor``) once per contact episode (again only if the
   contact gets deeper by ``RECRASH_DEPTH``); a contact the base's motion drives (or of the
@@ -34,10 +36,12 @@ log = logging.getLogger(__name__)
 
 OPEN_MARGIN = 200
 """ticks: the fingers closed this much beyond the encoder move the block after them."""
+LAG_TICKS = 1900
+"""ticks (≈ 2 mm): fingers this far behind a closing motor hold it there."""
 OPEN_TICKS = 20
 """ticks: the gripper encoder rising this much between two syncs means it opens."""
 LOST_TIME = 0.3
-"""s (simulated) without both pads on the object after which a block is given up."""
+"""s (simulated) after a block at the object without both pads on it: given up."""
 APPROACH_PUSH = 0.001
 """m: once blocked, each finger aims this far into the object until both pads touch."""
 CLOSED_GAP = 0.001
@@ -46,21 +50,30 @@ RECRASH_DEPTH = 0.002
 """m: a contact this much deeper than at its crash crashes again."""
 STALL_TIME = 0.5
 """s (simulated) a bump stalls the base's wheels."""
-MAX_LAG = 0.5
+MAX_LAG = 2.0
 """s (simulated): the physics skips ahead instead of catching up beyond this."""
+THROTTLE_WINDOW = 0.5
+"""s (wall) over which the physics loop's load is measured."""
+BUSY_HIGH = 0.8
+"""Share of the wall time spent stepping above which the emulators' clocks slow down."""
+BUSY_LOW = 0.4
+"""… below which they speed up again (to the requested time scale)."""
 
 
 @dataclass
 class CouplingStats:
     """Counters: syncs, simulated seconds skipped when the machine was too slow, crashes
-    and blocks sent to the arm emulator, bumps that stalled the base, the last
-    collisions."""
+    and blocks sent to the arm emulator, bumps that stalled the base, whether the
+    emulators' clocks run slower than requested now, the last collisions, the gripper
+    encoder of the block in force (None: none)."""
 
     syncs: int = 0
     skipped: float = 0.0
     crashes: int = 0
     blocks: int = 0
     bumps: int = 0
+    throttled: bool = False
+    last_block: int | None = None
     last_collisions: tuple[Collision, ...] = field(default_factory=tuple)
 
 
@@ -120,34 +133,41 @@ class Coupling:
         return target - APPROACH_PUSH if self._block is not None else target
 
     def _gripper_feedback(self, grip: int, report: StepReport) -> None:
-        both = all(report.pad_contact)
+        reached = arm.encoder_from_opening(report.opening, self._max_opening)
         if self._block is None:
-            closing = self._last_grip_enc is not None and grip < self._last_grip_enc
+            if self._last_grip_enc is None or grip >= self._last_grip_enc:
+                return  # not closing
             g1, g2 = report.pad_gaps
-            if closing and g1 is not None and g2 is not None:
+            if g1 is not None and g2 is not None:  # about to meet the object: stop there
                 meet = report.opening - max(g1, 0.0) - max(g2, 0.0)
                 self._set_block(arm.encoder_from_opening(meet, self._max_opening), report.time)
+            elif reached > grip + LAG_TICKS:  # the fingers cannot follow the motor
+                self._set_block(reached, report.time)
+                self._squeezing = True
             return
         if self._last_grip_enc is not None and grip > self._last_grip_enc + OPEN_TICKS:
             self._unblock()  # the motor opens
             return
-        if both:
+        if all(report.pad_contact):
             self._squeezing, self._touch_time = True, report.time
-            reached = arm.encoder_from_opening(report.opening, self._max_opening)
-            if reached < grip - OPEN_MARGIN:
-                self._set_block(reached, report.time)
-        elif report.time - self._touch_time > LOST_TIME or report.opening < CLOSED_GAP:
-            self._unblock()
+        if self._squeezing:
+            if report.opening < CLOSED_GAP:
+                self._unblock()  # closed on nothing (the object slipped out)
+            elif reached < grip - OPEN_MARGIN:
+                self._set_block(reached, report.time)  # the fingers closed further
+        elif report.time - self._touch_time > LOST_TIME:
+            self._unblock()  # the object was not where the pads were to meet it
 
     def _set_block(self, encoder: int, now: float) -> None:
         if self._block is None:
             self.stats.blocks += 1
             self._touch_time, self._squeezing = now, False
-        self._block = encoder
+        self._block = self.stats.last_block = encoder
         self.katana.block_motor(arm.GRIPPER_MOTOR, encoder)
 
     def _unblock(self) -> None:
-        self._block, self._squeezing = None, False
+        self._block = self.stats.last_block = None
+        self._squeezing = False
         self.katana.block_motor(arm.GRIPPER_MOTOR, None)
 
     # ---- collisions ------------------------------------------------------------------
@@ -185,25 +205,57 @@ class Coupling:
 
 
 class CouplingThread:
-    """Runs :meth:`Coupling.sync` every ``period`` s of wall time in a daemon thread."""
+    """Runs :meth:`Coupling.sync` every ``period`` s of wall time in a daemon thread.
 
-    def __init__(self, coupling: Coupling, period: float = 0.005) -> None:
+    With ``throttle``, the emulators' clocks slow down when the machine cannot step the
+    physics as fast as they run (the loop busy more than ``BUSY_HIGH`` of the wall time),
+    never below ``min(1, requested)``, and speed up again to the requested time scale when
+    there is room (busy less than ``BUSY_LOW``): a loaded machine makes the simulation
+    slower, not coarser. :attr:`time_scale` is the current one.
+    """
+
+    def __init__(self, coupling: Coupling, period: float = 0.005, throttle: bool = True
+                 ) -> None:
         self.coupling = coupling
         self.period = period
+        self.throttle = throttle
+        self.requested = float(coupling.katana.time_scale)
+        self.time_scale = self.requested
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="sim-world-physics")
         self._thread.start()
 
     def _run(self) -> None:
+        window_start, busy = time.monotonic(), 0.0
         try:
             while not self._stop.is_set():
                 start = time.monotonic()
                 self.coupling.sync()
+                busy += time.monotonic() - start
+                if time.monotonic() - window_start >= THROTTLE_WINDOW:
+                    self._adapt(busy / (time.monotonic() - window_start))
+                    window_start, busy = time.monotonic(), 0.0
                 self._stop.wait(max(0.0, self.period - (time.monotonic() - start)))
         except BaseException as exc:  # noqa: BLE001 - kept for close() and the world query
             log.exception("the simulated world's physics thread stopped")
             self.error = exc
+
+    def _adapt(self, busy: float) -> None:
+        if not self.throttle:
+            return
+        floor = min(1.0, self.requested)
+        scale = self.time_scale
+        if busy > BUSY_HIGH:
+            scale = max(floor, scale * 0.7)
+        elif busy < BUSY_LOW:
+            scale = min(self.requested, scale * 1.25)
+        if scale != self.time_scale:
+            self.time_scale = scale
+            self.coupling.stats.throttled = scale < self.requested
+            for emulator in (self.coupling.katana, self.coupling.base):
+                if emulator is not None:
+                    emulator.time_scale = scale  # type: ignore[misc]
 
     def close(self) -> None:
         """Stop the loop (idempotent)."""

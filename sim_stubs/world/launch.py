@@ -42,7 +42,8 @@ class SimConfig:
     emulators; ``katana_calibrated``: start the arm as if calibrated; ``world``: the rest of
     the world (table, base start, hand, camera), its object and seed replaced by the above;
     ``base_drift``: the base emulator's odometry drift (``sim_stubs.base.DriftModel``; None:
-    its default).
+    its default); ``throttle``: slow the emulators' clocks down (to no less than 1×) when
+    the machine cannot step the physics as fast as they run, instead of coarser physics.
     """
 
     object: str = "box"
@@ -55,6 +56,7 @@ class SimConfig:
     katana_calibrated: bool = False
     world: WorldConfig = field(default_factory=WorldConfig)
     base_drift: Any = None
+    throttle: bool = True
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -99,7 +101,7 @@ class SimRobot:
         self.base_port = self._serve(base)
         self.coupling = Coupling(world, katana, base)
         self._renders = RenderThread(world)
-        self._physics = CouplingThread(self.coupling)
+        self._physics = CouplingThread(self.coupling, throttle=config.throttle)
         self._server = WorldServer(session, config.robot, self._renders, self.true_state)
         self._closed = False
 
@@ -114,7 +116,8 @@ class SimRobot:
             state = self.world.true_state(time.time())
         stats = self.coupling.stats
         state["physics"] = {"crashes": stats.crashes, "gripper_blocks": stats.blocks,
-                            "skipped": stats.skipped,
+                            "base_bumps": stats.bumps, "skipped": stats.skipped,
+                            "time_scale": self._physics.time_scale,
                             "error": None if self._physics.error is None
                             else str(self._physics.error)}
         return state
@@ -147,6 +150,11 @@ class SimRobot:
         held object slips (fault tests)."""
         with self.world.lock:
             self.world.set_squeeze(newtons)
+
+    @property
+    def time_scale(self) -> float:
+        """The emulators' time scale now (the requested one unless throttled)."""
+        return self._physics.time_scale
 
     def placement_error(self, target: ArrayLike) -> float:
         """Horizontal distance (m) from the object's true position to ``target`` (x, y[, z]

@@ -43,11 +43,13 @@ def _map_tool(q: np.ndarray) -> np.ndarray:
 
 
 def _table_under(q: np.ndarray, object_offset: float = 0.0) -> WorldConfig:
-    """A table whose top is PAD_CLEARANCE below the tool of `q` (base at the origin), the
-    box standing under the tool (shifted by `object_offset` m along map x)."""
+    """A table whose top is PAD_CLEARANCE below the tool of `q` (base at the origin; the
+    table from x = 0.28 m, clear of the base turning on the spot, to 0.475 m beyond the
+    tool), the box standing under the tool (shifted by `object_offset` m along map x)."""
     tool = _map_tool(q)[:3, 3]
     top = float(tool[2] - PAD_CLEARANCE)
-    return WorldConfig(table=TableSpec((tool[0] + 0.225, 0.0, top), (0.5, 0.8)),
+    near, far = 0.28, float(tool[0]) + 0.475
+    return WorldConfig(table=TableSpec(((near + far) / 2, 0.0, top), (far - near, 0.8)),
                        object_pose=(float(tool[0] + object_offset), float(tool[1]), 0.0),
                        texture_size=SMALL_TEXTURES)
 
@@ -149,10 +151,15 @@ def test_a_lifted_object_is_carried_or_slips_by_the_physics(rig, squeeze):
     if squeeze > 1.0:
         assert lifted == pytest.approx(0.08, abs=0.01) and world.held()
         assert abs(driver.read_encoders()[5] - closed_on) < 400
+        # the encoder reads where the fingers really are
+        assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
     else:  # too weak: the box stays on the table, the hand holds nothing
         assert abs(lifted) < 0.005 and not world.held()
-    # either way the encoder reads where the fingers really are
-    assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
+        # the world blocks the motor where the fingers are (or frees it when they close);
+        # the emulator's motor, its move long ended, stays where it was blocked before
+        fingers = arm.encoder_from_opening(world.opening())
+        block = coupling.stats.last_block
+        assert (block is None and world.opening() < 0.001) or abs(block - fingers) < 400
     assert coupling.stats.crashes == 0
 
 
@@ -162,7 +169,39 @@ def test_a_finger_landing_on_the_object_crashes_the_arm(rig):
     run_until(coupling, settled(coupling, firmware))
     assert coupling.stats.crashes == 0
     driver.follow_trajectory(np.linspace(0.0, 4.0, len(DESCENT)), DESCENT, wait=False)
-    run_until(coupling, lambda: coupling.stats.crashes > 0, deadline=20.0)
-    run_until(coupling, lambda: 40 in driver.read_flags(), deadline=5.0)
+    run_until(coupling, lambda: coupling.stats.crashes > 0)
+    run_until(coupling, lambda: 40 in driver.read_flags())
     assert any(c.other_geom.startswith("object") for c in coupling.stats.last_collisions)
     assert not world.held()
+
+
+def test_a_held_object_is_carried_by_the_base_and_placed(rig):
+    from sim_stubs.base import PioneerEmulator
+
+    driver, firmware, world, coupling = _close_gripper(rig, _table_under(DOWN))
+    base = PioneerEmulator(seed=0, realtime=False)
+    try:
+        coupling.attach_base(base)
+        lift = (np.linspace(0.0, 4.0, len(DESCENT)), DESCENT[::-1])
+        driver.follow_trajectory(*lift, wait=False)
+        run_until(coupling, settled(coupling, firmware, rounds=30))
+        base.set_velocity(0.0, 0.3)  # type: ignore[attr-defined]  # turn on the spot
+        run_until(coupling, lambda: base.true_pose()[2] > 0.3)
+        base.set_velocity(0.0, 0.0)  # type: ignore[attr-defined]
+        run_until(coupling, lambda: base.velocity() == (0.0, 0.0))  # type: ignore[attr-defined]
+        assert world.held()
+        driver.follow_trajectory(np.linspace(0.0, 4.0, len(DESCENT)), DESCENT, wait=False)
+        run_until(coupling, settled(coupling, firmware, rounds=30))
+        driver.gripper(close=False, wait=False)
+        run_until(coupling, settled(coupling, firmware, rounds=30))
+        driver.follow_trajectory(*lift, wait=False)
+        run_until(coupling, settled(coupling, firmware, rounds=30))
+        theta = base.true_pose()[2]
+        tool = _map_tool(DOWN)[:3, 3]  # where the hand put it down: the grasp point turned
+        target = (tool[0] * np.cos(theta), tool[0] * np.sin(theta))
+        position = world.object_pose()[0]
+        assert not world.held() and abs(position[2] - world.config.table.center[2]) < 0.003
+        assert np.hypot(*(position[:2] - target)) < 0.01
+        assert coupling.stats.crashes == 0
+    finally:
+        base.close()

@@ -4,19 +4,17 @@ base follows the base emulator's true pose, and the world is deterministic for a
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
+from sim_stubs.base import PioneerEmulator
 from sim_stubs.katana import KatanaFirmware
 from sim_stubs.world.config import TableSpec, WorldConfig
 from sim_stubs.world.coupling import Coupling
-from sim_stubs.world.emulators import make_base
 from sim_stubs.world.physics import World
 from sim_stubs.world.render import WorldRenderer
 
-from .conftest import FAST, SMALL_TEXTURES, run_until
+from .conftest import SMALL_TEXTURES, run_until
 from .test_sim_arm import ABOVE, DESCENT, DOWN, _table_under
 
 
@@ -74,15 +72,16 @@ def test_the_wrist_camera_sees_from_the_hand_at_its_calibrated_pose():
 
 
 def test_the_base_follows_the_emulators_true_pose(rig):
-    _, firmware, world, _ = rig()
-    base = make_base(FAST, seed=4, start=(0.2, -0.1, 0.3))
+    _, _, world, coupling = rig()
+    base = PioneerEmulator(seed=4, realtime=False)
+    base.set_true_pose(0.2, -0.1, 0.3)
     try:
-        coupling = Coupling(world, firmware, base)
-        base.set_velocity(0.3, 0.4)  # type: ignore[attr-defined]
-        end = time.monotonic() + 0.4
-        run_until(coupling, lambda: time.monotonic() > end)
-        base.set_velocity(0.0, 0.0)  # type: ignore[attr-defined]
-        run_until(coupling, lambda: base.velocity() == (0.0, 0.0))  # type: ignore[attr-defined]
+        coupling.attach_base(base)
+        base.set_velocity(0.3, 0.4)
+        start = base.now()
+        run_until(coupling, lambda: base.now() > start + 2.0)
+        base.set_velocity(0.0, 0.0)
+        run_until(coupling, lambda: base.velocity() == (0.0, 0.0))
         coupling.sync()
         x, y, theta = base.true_pose()
         assert np.hypot(x - 0.2, y + 0.1) > 0.1  # it drove
@@ -98,20 +97,21 @@ def test_the_base_follows_the_emulators_true_pose(rig):
 
 def test_the_base_bumping_into_the_table_stalls_and_can_back_off(rig):
     config = WorldConfig(base_start=(0.2, 0.0, 0.0), texture_size=SMALL_TEXTURES)
-    _, firmware, world, _ = rig(config)
-    base = make_base(FAST, seed=1, start=config.base_start)
+    _, _, world, coupling = rig(config)
+    base = PioneerEmulator(seed=1, realtime=False)
+    base.set_true_pose(*config.base_start)
     try:
-        coupling = Coupling(world, firmware, base)
-        base.set_velocity(0.3, 0.0)  # type: ignore[attr-defined]
-        run_until(coupling, lambda: coupling.stats.bumps > 0, deadline=20.0)
-        assert base.stalled()  # type: ignore[attr-defined]
+        coupling.attach_base(base)
+        base.set_velocity(0.3, 0.0)
+        run_until(coupling, lambda: coupling.stats.bumps > 0)
+        assert base.stalled()
         assert coupling.stats.crashes == 0  # the base pushed the arm into the table edge
         assert any(c.other_geom.startswith("table") for c in coupling.stats.last_collisions)
         bumped_at = base.true_pose()[0]
         assert 0.4 < bumped_at < 0.7  # the arm's column meets the table's edge at x = 0.7
-        base.set_velocity(-0.2, 0.0)  # type: ignore[attr-defined]
-        run_until(coupling, lambda: base.true_pose()[0] < bumped_at - 0.05, deadline=20.0)
-        assert not base.stalled()  # type: ignore[attr-defined]
+        base.set_velocity(-0.2, 0.0)
+        run_until(coupling, lambda: base.true_pose()[0] < bumped_at - 0.05)
+        assert not base.stalled()
     finally:
         base.close()
 
