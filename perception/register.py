@@ -10,17 +10,20 @@ therefore ``T = planar(η) · planar(η̂)⁻¹``, a rotation about z plus a hor
 and the base's true pose follows as ``planar(η) = T · planar(η̂)``.
 
 Steps: thin the observed cloud; Open3D point-to-plane ICP (the model's normals) from the
-EKF's start (identity: the observation is already in the estimated map), coarse to fine
-over a schedule of correspondence distances; then the checks, each with a named reason:
+EKF's start (identity: the observation is already in the estimated map) and from that start
+with the centroids' horizontal offset removed (the capture for errors beyond the coarsest
+distance), coarse to fine over a schedule of correspondence distances; keep the better
+fit; then the checks, each with a named reason:
 
 - ``too_few_points``: not enough of the object was seen;
 - ``low_fitness``: too few observed points lie near the model after the fit;
 - ``high_rmse``: the inliers lie too far from it;
 - ``not_planar``: the fit tilts or lifts the object, which no base error does;
-- ``ambiguous``: the views do not pin the planar pose — the covariance of (x, y, θ) from
-  the point-to-plane normal equations is too wide (a flat face seen alone, a body of
-  revolution) or another start converges to a different pose that fits as well
-  (symmetry, a half-seen object).
+- ``ambiguous``: the views do not pin the planar pose — the surface seen (its own normals,
+  not the model's) leaves a planar motion that slides it along itself (:func:`observability`:
+  a flat face seen alone, an object seen end-on, a body of revolution), the covariance of
+  (x, y, θ) from the point-to-plane normal equations is too wide, or another start
+  converges to a different pose that fits as well (symmetry).
 
 Pure: numpy, scipy and Open3D over arrays; no I/O.
 """
@@ -60,6 +63,8 @@ class RegistrationOptions:
     max_sigma_xy: float = 0.0015
     max_sigma_theta: float = math.radians(0.3)
     covariance_spacing: float = 0.005
+    normal_radius: float = 0.006
+    min_observability: float = 0.01
     restart_angles: tuple[float, ...] = (math.radians(-15.0), math.radians(15.0))
     restart_shifts: tuple[float, ...] = (0.03,)
     distinct_position: float = 0.004
@@ -68,7 +73,8 @@ class RegistrationOptions:
 
     def __post_init__(self) -> None:
         positive = ("voxel_size", "fit_distance", "max_rmse", "max_sigma_xy", "max_sigma_theta",
-                    "covariance_spacing", "distinct_position", "distinct_angle")
+                    "covariance_spacing", "distinct_position", "distinct_angle",
+                    "normal_radius", "min_observability")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -174,6 +180,26 @@ def _planar_covariance(moved: Array, normals: Array, rmse: float, centre: Array,
         return np.full((3, 3), np.inf)
 
 
+def _observed_normals(points: Array, radius: float) -> Array:
+    """Unit normals (sign arbitrary) of the observed points from their neighbours (PCA)."""
+    pc = _cloud(points)
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    return np.asarray(pc.normals)
+
+
+def observability(points: Array, normals: Array, centre: Array, spacing: float) -> float:
+    """How well the surface seen pins a planar pose: the smallest eigenvalue of the
+    point-to-plane information in (θ·r, x, y) per point (r the RMS horizontal distance
+    from ``centre``), on points thinned to ``spacing``: 0 when some planar motion slides the
+    surface along itself (a flat face alone, a body of revolution), ≈ 0.1–0.3 for a box
+    seen on three sides."""
+    keep = _thin(points, spacing)
+    p, n = points[keep] - centre, normals[keep]
+    r = math.sqrt(max(float(np.mean(p[:, 0] ** 2 + p[:, 1] ** 2)), 1e-12))
+    jac = np.column_stack([(n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]) / r, n[:, 0], n[:, 1]])
+    return float(np.linalg.eigvalsh(jac.T @ jac / len(jac))[0])
+
+
 def _as_points(cloud: OrientedCloud | ArrayLike, name: str) -> Array:
     pts = cloud.points if isinstance(cloud, OrientedCloud) else np.asarray(cloud, float)
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
@@ -210,8 +236,17 @@ def register(observed: OrientedCloud | ArrayLike, model: OrientedCloud,
                       f"{opt.voxel_size * 1000:.0f} mm, need {opt.min_points}")
     source, target = _cloud(pts), _cloud(model.points, model.normals)
     tree = cKDTree(model.points)
-    t = _icp(source, target, start, opt)
-    fitness, rmse, inlier, j, moved = _fit(pts, tree, model.normals, t, opt.fit_distance)
+    # the EKF's start, and the same with the centroids' horizontal offset removed (a
+    # capture for base errors beyond the coarsest correspondence distance); the better fit
+    moved_obs = pts @ start[:3, :3].T + start[:3, 3]
+    shift = planar_pose(*(model.points.mean(axis=0) - moved_obs.mean(axis=0))[:2], 0.0)
+    best = None
+    for init in (start, shift @ start):
+        t_i = _icp(source, target, init, opt)
+        fit_i = _fit(pts, tree, model.normals, t_i, opt.fit_distance)
+        if best is None or fit_i[0] > best[1][0] + 0.01:
+            best = (t_i, fit_i)
+    t, (fitness, rmse, inlier, j, moved) = best
     if fitness < opt.min_fitness:
         return refuse("low_fitness", f"only {fitness:.0%} of the observed points lie within "
                       f"{opt.fit_distance * 1000:.0f} mm of the model (need "
@@ -224,8 +259,14 @@ def register(observed: OrientedCloud | ArrayLike, model: OrientedCloud,
         return refuse("not_planar", f"the fit tilts the object by {math.degrees(tilt):.1f}° "
                       f"and lifts it by {lift * 1000:.1f} mm: not a base error", t, fitness, rmse)
     moved_centre = t[:3, :3] @ centre + t[:3, 3]
-    cov = _planar_covariance(moved[inlier], model.normals[j[inlier]], rmse, moved_centre,
-                             opt.covariance_spacing)
+    seen = moved[inlier]
+    seen_normals = _observed_normals(seen, opt.normal_radius)
+    weakest = observability(seen, seen_normals, moved_centre, opt.covariance_spacing)
+    if weakest < opt.min_observability:
+        return refuse("ambiguous", f"the surface seen does not pin the planar pose "
+                      f"(observability {weakest:.4f} < {opt.min_observability}): a flat face "
+                      f"seen alone, a half-seen object or a body of revolution", t, fitness, rmse)
+    cov = _planar_covariance(seen, seen_normals, rmse, moved_centre, opt.covariance_spacing)
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     wide = sig[0] > opt.max_sigma_theta or max(sig[1:]) > opt.max_sigma_xy
     if not np.isfinite(sig).all() or wide:

@@ -122,7 +122,7 @@ def observe(
             depth = depth + rng.normal(0.0, depth_noise, depth.shape).astype(depth.dtype)
         depths.append(depth)
     k = scene.intrinsics
-    return depth_cloud(depths, cams_est, k.fx, k.fy, k.cx, k.cy, roi_centre, 0.12, TABLE_HEIGHT)
+    return depth_cloud(depths, cams_est, k.fx, k.fy, k.cx, k.cy, roi_centre, 0.15, TABLE_HEIGHT)
 
 
 def hand_error(grasp: F, eta_used: F, eta_true: F, mount: F) -> tuple[float, float]:
@@ -339,6 +339,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--trials", type=int, default=20, help="trials per base error")
     parser.add_argument("--views", type=int, default=4, help="wrist views (2–6)")
+    parser.add_argument("--levels", default=(0.01, 0.03, 0.05), type=float_list(3, "--levels"),
+                        help="correct: three base errors (m; as many degrees × 100 of yaw)")
     parser.add_argument("--object", default="box")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--start-sigma", default=(0.01, math.radians(1.0)),
@@ -364,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): "
                       f"{_describe(c['best'], len(c['runner_ups']))}")
         return 0
-    rows = bench_correct(trials=args.trials, views=args.views, obj=args.object, seed=args.seed)
+    rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed)
     if args.json:
         print(json.dumps(rows))
         return 0

@@ -117,10 +117,11 @@ def test_a_body_of_revolution_is_refused_as_ambiguous(home):
 def test_a_half_seen_box_and_a_wrong_model_are_refused(box_scene, box_model, home):
     _, model = box_model
     error = np.array([0.02, -0.03, math.radians(3)])
-    end_on = _views(box_scene, model, home, error, np.random.default_rng(1), 2, spread=0.0,
-                    elevation=math.radians(5))  # only the 30 × 60 mm end face
-    reg = register(end_on, model)
-    assert not reg.ok and reg.reason in REASONS and reg.reason != "too_few_points"
+    end_on = _views(box_scene, model, home, np.zeros(3), np.random.default_rng(1), 2,
+                    spread=0.0, elevation=math.radians(5))  # the 30 × 60 mm end face, the top
+    reg = register(end_on, model)  # would slide 6 mm along the box if accepted
+    assert not reg.ok and reg.reason == "ambiguous", reg.message
+    assert reg.reason in REASONS
     _, cylinder = bench._scene_objects("cylinder")
     full = _views(box_scene, model, home, error, np.random.default_rng(2))
     wrong = register(full, cylinder)
