@@ -382,7 +382,13 @@ class Daemon:
             pose, cov = self._pose()
             a.inputs.write(pose=pose, pose_cov=cov, estop=self.gate.engaged,
                            drivers_ok=not self.gate.down())
-            a.tree.tick()
+            try:
+                a.tree.tick()
+            except Exception as exc:  # noqa: BLE001 - a bug must not stop the tick thread
+                log.exception("the tree raised", extra={"task": a.task})
+                self._finish("aborted", "internal_error", f"{type(exc).__name__}: {exc}")
+                self._publish_periodic(now)
+                return
             if a.state == "accepted":
                 a.state = "executing"
             rep = a.inputs.read("report")

@@ -130,15 +130,48 @@ def box_model(at: tuple[float, float, float] = BOX_AT) -> dict:
             "normals": np.array(c.normals).round(5).tolist()}
 
 
-class RobotUnderTest:
-    """A daemon, its emulated arm and a client, with the helpers the tests share."""
+class EmulatedBase:
+    """The base emulator (child process, pty) and the real base node on it."""
 
-    def __init__(self, tmp: Path, time_scale: float = 3.0) -> None:
+    def __init__(self, robot: str, endpoint: str, time_scale: float = 1.0) -> None:
+        self.robot, self.endpoint = robot, endpoint
+        self.emulator = procs.spawn("sim_stubs.base", ["--pty", "--time-scale", str(time_scale)])
+        self.port = procs.first_line(self.emulator, "base emulator")
+        self.node: subprocess.Popen[str] | None = None
+        self.start_node()
+
+    def start_node(self) -> None:
+        self.node = procs.spawn("hardware.base.node", ["--port", self.port, "--robot",
+                                                       self.robot, "--connect", self.endpoint])
+
+    def kill_node(self) -> None:
+        if self.node is not None:
+            self.node.kill()
+            self.node.wait(5.0)
+            procs.stop(self.node)
+            self.node = None
+
+    def close(self) -> None:
+        if self.node is not None:
+            procs.stop(self.node)
+        procs.stop(self.emulator)
+
+
+class RobotUnderTest:
+    """A daemon, its emulated arm (and base, `base=True`) and a client, with the helpers
+    the tests and the benchmark share."""
+
+    def __init__(self, tmp: Path, time_scale: float = 3.0, base: bool = False,
+                 **settings: Any) -> None:
         self.name = f"r{uuid.uuid4().hex[:6]}"
         self.endpoint = free_endpoint()
-        self.config = daemon_config(self.name, self.endpoint, tmp / "journal.sqlite")
+        if base:  # the box stands 0.32 m ahead of base_link: stop where the base stands
+            settings.setdefault("standoff", TARGET[0])
+        self.config = daemon_config(self.name, self.endpoint, tmp / "journal.sqlite",
+                                    base=base, settings=settings)
         self.daemon = DaemonThread(self.config)
         self.arm = EmulatedArm(self.name, self.endpoint, time_scale)
+        self.base = EmulatedBase(self.name, self.endpoint, time_scale) if base else None
         self.session = client_session(self.endpoint)
         from .client import TaskClient
 
@@ -149,6 +182,8 @@ class RobotUnderTest:
         self.session.close()
         self.daemon.close()
         self.arm.close()
+        if self.base is not None:
+            self.base.close()
 
     def state(self) -> dict:
         return self.client.state(timeout=3.0)

@@ -144,11 +144,17 @@ class Stage(py_trees.behaviour.Behaviour):
             self.say("done", 1.0)
             return Status.SUCCESS
         except StageFailed as exc:
-            self._script = None
-            self.bb.set("failure", {"code": exc.code, "message": exc.message, "stage": self.stage})
-            self.say(exc.message)
-            log.info("stage %s failed: %s (%s)", self.stage, exc.message, exc.code)
-            return Status.FAILURE
+            return self._failed(exc.code, exc.message)
+        except Exception as exc:  # noqa: BLE001 - a bug in a stage fails the task, named
+            log.exception("stage %s raised", self.stage)
+            return self._failed("internal_error", f"{type(exc).__name__}: {exc}")
+
+    def _failed(self, code: str, message: str) -> Status:
+        self._script = None
+        self.bb.set("failure", {"code": code, "message": message, "stage": self.stage})
+        self.say(message)
+        log.info("stage %s failed: %s (%s)", self.stage, message, code)
+        return Status.FAILURE
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

@@ -198,7 +198,7 @@ class DriveBase(Stage):
     """Drives the base to the planned stance; with no base, says so and succeeds."""
 
     stage = "drive"
-    keys = {"stance": R}
+    keys = {"stance": R, "pose": R}
 
     def script(self) -> Script:
         if not self.port.has_base():

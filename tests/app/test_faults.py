@@ -114,3 +114,44 @@ def test_journal_is_wal_and_recovers(tmp_path):
     assert j.by_task("t-2")["state"] == "succeeded"
     assert j.by_request("r-1")["task"] == "t-1"
     assert j.recover() == []
+
+
+def test_hung_driver_is_down_and_comes_back(tmp_path):
+    """A driver process that hangs (SIGSTOP: its liveliness token stays, its state stops)
+    is down after `stale` s; the task aborts driver_down; SIGCONT brings it back."""
+    robot = RobotUnderTest(tmp_path)
+    try:
+        ok, reply = robot.pick("hang-1")
+        task = reply["task"]
+        robot.wait_stage(task, "approach")
+        robot.arm.node.send_signal(signal.SIGSTOP)
+        try:
+            final = robot.wait_final(task, 15.0)
+            assert final["state"] == "aborted" and final["error"] == "driver_down"
+            state = robot.wait_mode("fault")
+            assert "old" in state["faults"]["arm"]  # "the arm node's state is … s old"
+        finally:
+            robot.arm.node.send_signal(signal.SIGCONT)
+        robot.wait_mode("idle", 30.0)
+    finally:
+        robot.close()
+
+
+def test_base_driver_killed_mid_task_stops_the_arm(tmp_path):
+    robot = RobotUnderTest(tmp_path, base=True)
+    try:
+        ok, reply = robot.pick("base-kill")
+        assert ok, reply
+        task = reply["task"]
+        robot.wait_stage(task, "approach", 90.0)
+        robot.base.kill_node()
+        final = robot.wait_final(task, 15.0)
+        assert final["state"] == "aborted" and final["error"] == "driver_down"
+        assert "base" in final["message"]
+        robot.arm_still()
+        state = robot.wait_mode("fault")
+        assert state["drivers"] == {"arm": True, "base": False}
+        ok, reply = robot.pick("no-base")
+        assert not ok and reply["error"] == "driver_down"
+    finally:
+        robot.close()
