@@ -55,7 +55,9 @@ class WorldConfig:
     :class:`WorldObject`), the seed (object placement on the table, textures), the table,
     the base's start pose (x, y, θ in map), the hand (METHOD §6 geometry, each finger's
     force limit ``squeeze`` in N, the pads' friction µ), the wrist camera and its
-    intrinsics, the physics time step (s) and the texture resolution (texels)."""
+    intrinsics, the physics time step (s) and the texture resolution (texels). Errors a
+    real robot has: ``mount_error`` (the arm's plate off its nominal place, m and rad) and
+    ``camera_error`` (the camera off its calibration), zero by default."""
 
     obj: str | WorldObject = "box"
     seed: int = 0
@@ -70,6 +72,26 @@ class WorldConfig:
     texture_size: int = 1024
     object_margin: float = 0.15
     object_pose: tuple[float, float, float] | None = None
+    mount_error: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    camera_error: tuple[float, float, float, float, float, float] = (0.0,) * 6
+
+    def true_mount(self) -> tuple[NDArray[np.float64], float]:
+        """Where the arm's plate really is in base_link: position (m) and yaw (rad), the
+        nominal :data:`ARM_MOUNT` plus ``mount_error`` (dx, dy, dz, dyaw)."""
+        dx, dy, dz, dyaw = self.mount_error
+        return np.array(ARM_MOUNT) + (dx, dy, dz), float(dyaw)
+
+    def true_tool_from_camera(self) -> NDArray[np.float64]:
+        """Where the wrist camera really is in the tool frame: ``tool_from_camera`` (the
+        calibration the robot is told) moved by ``camera_error`` (dx, dy, dz in m, then a
+        rotation vector in rad, both in the camera frame)."""
+        err = np.asarray(self.camera_error, dtype=float)
+        delta = np.eye(4)
+        angle = float(np.linalg.norm(err[3:]))
+        if angle > 0:
+            delta[:3, :3] = rotation_about(err[3:], angle)
+        delta[:3, 3] = err[:3]
+        return np.asarray(self.tool_from_camera, dtype=float) @ delta
 
     def world_object(self) -> WorldObject:
         """The object, built if given by name."""

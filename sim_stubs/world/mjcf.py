@@ -7,11 +7,12 @@ Bodies and joints (names are part of the module's interface, used by
   ``object:<name>`` with invisible convex collision parts and its textured mesh.
 - ``base``: joints ``base_x``, ``base_y`` (slides along map x, y) and ``base_yaw`` (hinge
   about z) put base_link at the base emulator's true pose; body, wheels.
-- the arm on the plate at ``ARM_MOUNT``: hinges ``j1`` … ``j5`` whose angles are the ROS
-  joint angles (rad) of :mod:`sim_stubs.world.arm`; site ``tool`` is the grasp frame;
-  camera ``wrist``; the hand is the physics object set's (:func:`sim_stubs.physics.hand_mjcf`,
-  named ``gripper``): slides ``gripper/finger1``, ``gripper/finger2`` (travel from open,
-  m, coupled equal), force-limited position actuators ``gripper/close1``, ``close2``.
+- the arm on the plate at ``ARM_MOUNT`` (plus ``mount_error``): hinges ``j1`` … ``j5``
+  whose angles are the ROS joint angles (rad) of :mod:`sim_stubs.world.arm`; site
+  ``tool`` is the grasp frame; camera ``wrist`` (at ``true_tool_from_camera``); the hand is
+  the physics object set's (:func:`sim_stubs.physics.hand_mjcf`, named ``gripper``):
+  slides ``gripper/finger1``, ``gripper/finger2`` (travel from open, m, coupled equal),
+  force-limited position actuators ``gripper/close1``, ``close2``.
 - camera ``view``: a free camera for pictures.
 
 Robot joints are driven kinematically (their positions set every step); they carry a
@@ -35,7 +36,7 @@ from sim_stubs.physics.parts import Part
 from sim_stubs.textures import rich_texture, table_texture
 
 from . import arm
-from .config import ARM_MOUNT, BASE_SIZE, WHEEL_RADIUS, WHEEL_TRACK, WorldConfig
+from .config import BASE_SIZE, WHEEL_RADIUS, WHEEL_TRACK, WorldConfig
 
 _OPENCV_TO_MUJOCO = np.diag([1.0, -1.0, -1.0])
 TOOL_IN_LINK5 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -147,6 +148,7 @@ def _hand_xml(config: WorldConfig) -> tuple[str, Mjcf]:
                         mocap=False, pos=(0.0, 0.0, 0.0))
     half_len = h.pad_length / 2
     flange = arm.FLANGE_TO_TOOL - half_len - h.palm_depth
+    camera = config.true_tool_from_camera()
     tool_quat = _quat(TOOL_IN_LINK5)
     body = f"""
             <body name="hand" pos="{arm.TOOL_LENGTH:.9g} 0 0" quat="{_f(tool_quat)}"
@@ -156,9 +158,9 @@ def _hand_xml(config: WorldConfig) -> tuple[str, Mjcf]:
                     pos="0 0 {-(arm.FLANGE_TO_TOOL + half_len + h.palm_depth) / 2:.9g}"
                     mass="0.2" material="m_arm"/>
               <geom name="arm:camera" type="box" size="0.02 0.012 0.015"
-                    pos="{_f(config.tool_from_camera[:3, 3] - [0, 0, 0.012])}" mass="0.05"
+                    pos="{_f(camera[:3, 3] - [0, 0, 0.012])}" mass="0.05"
                     material="m_finger" {_VISUAL}/>
-              {_camera_xml("wrist", config.tool_from_camera, config)}
+              {_camera_xml("wrist", camera, config)}
               {gripper.body}
             </body>"""
     return body, gripper
@@ -166,9 +168,11 @@ def _hand_xml(config: WorldConfig) -> tuple[str, Mjcf]:
 
 def _arm_xml(config: WorldConfig, hand_body: str) -> str:
     lo, hi = arm.JOINT_LOWER, arm.JOINT_UPPER
+    mount, yaw = config.true_mount()
     a = f'armature="{ROBOT_ARMATURE}" damping="0"'
     return f"""
-      <body name="arm_plate" pos="{_f(ARM_MOUNT)}" gravcomp="1">
+      <body name="arm_plate" pos="{_f(mount)}" gravcomp="1"
+            quat="{math.cos(yaw / 2):.9g} 0 0 {math.sin(yaw / 2):.9g}">
         <geom name="arm:plate" type="cylinder" size="0.075 0.01" pos="0 0 0.01" mass="0.5"
               material="m_arm" {_ROBOT}/>
         <body name="link1" gravcomp="1">

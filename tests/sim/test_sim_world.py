@@ -4,6 +4,8 @@ base follows the base emulator's true pose, and the world is deterministic for a
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -57,6 +59,16 @@ def test_the_wrist_camera_sees_from_the_hand_at_its_calibrated_pose():
     world.teleport(DOWN, (0.0, 0.0, 0.0))
     camera = world.camera_pose()
     np.testing.assert_allclose(camera, world.tool_pose() @ config.tool_from_camera, atol=1e-9)
+    wrong = replace(config, mount_error=(0.003, -0.002, 0.001, 0.01),
+                    camera_error=(0.002, 0.0, 0.0, 0.0, 0.01, 0.0))
+    off = World(wrong, settle=0.0)
+    off.teleport(DOWN, (0.0, 0.0, 0.0))
+    moved = np.linalg.inv(world.arm_frame_pose()) @ off.arm_frame_pose()
+    np.testing.assert_allclose(moved[:3, 3], (0.003, -0.002, 0.001), atol=1e-9)
+    assert np.arctan2(moved[1, 0], moved[0, 0]) == pytest.approx(0.01)
+    tool_from_camera = np.linalg.inv(off.tool_pose()) @ off.camera_pose()
+    np.testing.assert_allclose(tool_from_camera, wrong.true_tool_from_camera(), atol=1e-9)
+    assert not np.allclose(tool_from_camera, config.tool_from_camera, atol=1e-3)
     renderer = WorldRenderer(world)
     try:
         renderer.sync()
