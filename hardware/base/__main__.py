@@ -25,7 +25,7 @@ import serial
 from common.cli import OneLineParser, bounded_float, finite_float
 
 from .driver import Odometry, PioneerBase
-from .errors import BaseError, SpeedOutOfRange, Stalled
+from .errors import BaseError, LinkLost, SpeedOutOfRange, Stalled
 from .model import known_subclasses, load_model
 
 EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
@@ -117,7 +117,7 @@ def _run(base: PioneerBase, args: argparse.Namespace) -> dict[str, Any]:
     base.motors(True)
     base.set_velocity(args.v, args.w)
     deadline = time.monotonic() + args.seconds
-    seq = 0
+    seq, sessions = 0, base.state().reconnects
     try:
         while time.monotonic() < deadline:
             o = base.wait_odometry(seq, 2.0)
@@ -125,6 +125,8 @@ def _run(base: PioneerBase, args: argparse.Namespace) -> dict[str, Any]:
             st = base.state()
             if st.stalled and (args.v or args.w):
                 raise Stalled("the base stalled during the drive")
+            if st.reconnects != sessions or not st.connected:
+                raise LinkLost(f"the link was lost during the drive ({st.error or 'reconnected'})")
     finally:
         try:
             base.stop()

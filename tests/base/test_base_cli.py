@@ -105,3 +105,38 @@ def test_silence_exits_1_in_one_line() -> None:
         assert "silent" in r.stderr or "SIP" in r.stderr
     finally:
         e.close()
+
+
+def test_frozen_driver_process_is_stopped_by_the_watchdog() -> None:
+    """The real driver (the CLI's drive) frozen with SIGSTOP: the emulator's watchdog
+    halts the base. Woken up, the driver finds its link silent for too long: it
+    reconnects, and drive ends with exit 1 naming the loss; the base stays stopped."""
+    import signal
+
+    from .conftest import wait_until
+
+    e = PioneerEmulator(time_scale=2.0)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hardware.base", "--port", e.serve_pty(), "drive", "0.2", "0", "30"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_until(lambda: e.velocity()[0] > 0.15, 20, "the drive")
+        assert e.stats.watchdog_trips == 0
+        proc.send_signal(signal.SIGSTOP)
+        wait_until(lambda: e.halted, 10, "the watchdog")
+        wait_until(lambda: e.velocity()[0] == 0.0, 10, "the halt")
+        proc.send_signal(signal.SIGCONT)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 1, err
+        assert "lost" in err and len(err.strip().splitlines()) == 1, err
+        assert e.velocity() == (0.0, 0.0) and not e.motors_enabled
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+            proc.kill()
+            proc.wait(10)
+        e.close()

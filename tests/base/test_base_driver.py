@@ -177,3 +177,26 @@ def test_odometry_unwraps_the_15_bit_counters(emulated_base) -> None:
     o = base.wait_odometry(base.wait_odometry().seq, 2.0)
     assert o.x - start.x == pytest.approx(emu.odometry_pose()[0] - 15.75, abs=0.05)
     assert max(abs(d) for d in o.delta[:2]) < 0.1  # no jump of a wrap in any increment
+
+
+def test_driver_over_tcp_and_a_dropped_connection() -> None:
+    """socket://, as MobileSim serves a base; the emulator closes the connection (a new
+    client took over, here: a raw one that then leaves) and the driver reopens it."""
+    import socket
+
+    emu = PioneerEmulator(time_scale=5.0, drift=NO_DRIFT)
+    port = emu.serve_tcp(0)
+    base = PioneerBase.open(f"socket://127.0.0.1:{port}")
+    try:
+        assert base.identity is not None and base.identity.subclass == "p3dx"
+        base.motors(True)
+        base.set_velocity(0.2, 0.0)
+        wait_until(lambda: emu.velocity()[0] > 0.1, 5, "motion over TCP")
+        intruder = socket.create_connection(("127.0.0.1", port))  # replaces the driver's
+        intruder.close()
+        wait_until(lambda: not base.connected, 10, "the loss to be noticed")
+        wait_until(lambda: base.connected, 20, "the reconnect over a reopened socket")
+        assert base.state().reconnects >= 1
+    finally:
+        base.close()
+        emu.close()
