@@ -26,6 +26,8 @@ from numpy.typing import ArrayLike
 from grasp.config import HandGeometry
 from sim_stubs.physics.mjcf import Mjcf
 
+CLOSING_SPEED = 0.08
+"""The fingers' free closing speed (m/s) at the force limit: joint damping = squeeze / this."""
 SPONGE_SOLREF = "0.01 1"
 """Pad contact: a stiff-ish spring (10 ms time constant, critically damped) — the sponge."""
 SPONGE_SOLIMP = "0.9 0.97 0.004 0.5 2"
@@ -87,13 +89,16 @@ def hand_mjcf(hand: HandGeometry | None = None, *, name: str = "hand", squeeze: 
     pad_contact = (f'friction="{friction:g} {0.004 * friction:g} 0.0001" condim="4" '
                    f'solref="{SPONGE_SOLREF}" solimp="{SPONGE_SOLIMP}"')
     frame = f'friction="{friction:g} 0.002 0.0001" condim="4"'
+    # closing at most CLOSING_SPEED when free: a finger that crosses a thin wall within one
+    # step would pass through it (the gripper's motor is that slow anyway)
+    damping = max(1.0, squeeze / CLOSING_SPEED)
     fingers = []
     for k, side in ((1, -1.0), (2, 1.0)):
         # joint axis points inwards: positive travel closes
         fingers.append(f"""
     <body name="{n.fingers[k - 1]}" pos="0 0 0" gravcomp="1">
       <joint name="{n.joints[k - 1]}" type="slide" axis="{-side:g} 0 0" range="0 {half_open:.6g}"
-             damping="8" armature="0.01"/>
+             damping="{damping:.6g}" armature="0.01"/>
       <geom name="{n.fingers[k - 1]}" type="box" size="{_f([rigid / 2, hw, hl])}"
             pos="{_f([side * (half_open + sponge + rigid / 2), 0, 0])}" mass="{finger_mass:g}"
             {frame} rgba="0.3 0.3 0.35 1"/>
