@@ -1,4 +1,5 @@
-"""Physics of grasping: the METHOD §6 hand in MuJoCo, an object set, the lift-and-shake test.
+"""Physics of grasping: the hand of docs/method.md §6 in MuJoCo, an object set, the
+lift-and-shake test.
 
 Used by ``python -m grasp.bench physics`` and by the simulated robot world
 (docs/method.md, "The physics lift test"). Modules, each with one job:

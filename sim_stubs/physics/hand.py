@@ -1,5 +1,5 @@
-"""The METHOD §6 two-finger hand as MuJoCo bodies: palm, two fingers with sponge pads,
-force-limited closing (docs/method.md, "The hand").
+"""The two-finger hand of docs/method.md §6 as MuJoCo bodies: palm, two fingers with
+sponge pads, force-limited closing (docs/method.md, "The hand").
 
 The hand's body frame is the grasp frame of docs/method.md: origin midway between the pad
 centres, x the closing axis (finger 1 at −x, finger 2 at +x), z the approach (palm →
