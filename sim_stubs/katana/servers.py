@@ -53,7 +53,7 @@ class Server:
     def _spawn(self, target: Callable[..., None], *args: object) -> None:
         th = threading.Thread(target=target, args=args, daemon=True, name="katana-emulator")
         th.start()
-        self._threads.append(th)
+        self._threads = [t for t in self._threads if t.is_alive()] + [th]  # drop ended clients
 
     def stop(self) -> None:
         self._stop.set()

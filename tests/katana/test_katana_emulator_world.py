@@ -193,3 +193,23 @@ def test_a_polynomial_against_a_block_stalls_then_crashes() -> None:
     assert motor(f, 4) == (16, 29000, 0)
     clock.t = 0.4  # 800 ticks past the block at 0.36 s
     assert motor(f, 4) == (40, 29000, 0)
+
+
+def test_tcp_clients_come_and_go_and_the_port_can_be_served_again() -> None:
+    f = KatanaFirmware(calibrated=True)
+    port = f.serve_tcp(0)
+    try:
+        for _ in range(3):  # one client after the other
+            with socket.create_connection(("127.0.0.1", port), timeout=2.0) as sock:
+                sock.sendall(request_frame(b"Z"))
+                assert check(sock.recv(3)) == b"z"
+    finally:
+        f.close()
+    g = KatanaFirmware(calibrated=True)  # a new emulator on the same port at once
+    try:
+        assert g.serve_tcp(port) == port
+        with socket.create_connection(("127.0.0.1", port), timeout=2.0) as sock:
+            sock.sendall(request_frame(b"B"))
+            assert check(sock.recv(5)) == b"b\x03\x08"
+    finally:
+        g.close()
