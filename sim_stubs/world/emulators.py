@@ -42,21 +42,26 @@ class BaseLike(Protocol):
     def close(self) -> None: ...
 
 
-def make_katana(time_scale: float = 1.0, calibrated: bool = False) -> KatanaLike:
+def make_katana(time_scale: float = 1.0, calibrated: bool = False, faults: object = None
+                ) -> KatanaLike:
     """The Katana emulator's firmware model, in-process, its clock running ``time_scale``
-    times the wall clock; ``calibrated``: start as if calibrated (tests)."""
+    times the wall clock; ``calibrated``: start as if calibrated; ``faults``: its
+    ``sim_stubs.katana.Faults`` (None: none)."""
     from sim_stubs.katana import KatanaFirmware
 
-    return KatanaFirmware(time_scale=time_scale, calibrated=calibrated)
+    return KatanaFirmware(time_scale=time_scale, calibrated=calibrated,
+                          faults=faults)  # type: ignore[arg-type]
 
 
 def make_base(time_scale: float = 1.0, seed: int = 0,
-              start: tuple[float, float, float] = (0.0, 0.0, 0.0), drift: object = None
-              ) -> BaseLike:
+              start: tuple[float, float, float] = (0.0, 0.0, 0.0), drift: object = None,
+              faults: object = None) -> BaseLike:
     """The base emulator, in-process, with the odometry drift of ``seed`` (its
-    ``DriftModel`` ``drift``, None: the default), placed at ``start`` (x, y, θ in map)."""
+    ``DriftModel`` ``drift``, None: the default) and its ``sim_stubs.base.Faults``,
+    placed at ``start`` (x, y, θ in map)."""
     from sim_stubs.base import PioneerEmulator
 
-    base = PioneerEmulator(seed=seed, time_scale=time_scale, drift=drift)  # type: ignore[arg-type]
+    base = PioneerEmulator(seed=seed, time_scale=time_scale, drift=drift,  # type: ignore[arg-type]
+                           faults=faults)  # type: ignore[arg-type]
     base.set_true_pose(*start)
     return base

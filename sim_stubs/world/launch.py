@@ -43,7 +43,9 @@ class SimConfig:
     the world (table, base start, hand, camera), its object and seed replaced by the above;
     ``base_drift``: the base emulator's odometry drift (``sim_stubs.base.DriftModel``; None:
     its default); ``throttle``: slow the emulators' clocks down (to no less than 1×) when
-    the machine cannot step the physics as fast as they run, instead of coarser physics.
+    the machine cannot step the physics as fast as they run, instead of coarser physics;
+    ``katana_faults`` / ``base_faults``: the emulators' own fault injections
+    (``sim_stubs.katana.Faults``, ``sim_stubs.base.Faults``; None: none).
     """
 
     object: str = "box"
@@ -57,6 +59,8 @@ class SimConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
     base_drift: Any = None
     throttle: bool = True
+    katana_faults: Any = None
+    base_faults: Any = None
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -189,8 +193,9 @@ def launch(config: SimConfig = SimConfig()) -> SimRobot:
     config.check()
     world_config = replace(config.world, obj=config.object, seed=config.seed)
     world = World(world_config)
-    katana = make_katana(config.time_scale, calibrated=config.katana_calibrated)
-    base = make_base(config.time_scale, config.seed, world_config.base_start, config.base_drift)
+    katana = make_katana(config.time_scale, config.katana_calibrated, config.katana_faults)
+    base = make_base(config.time_scale, config.seed, world_config.base_start, config.base_drift,
+                     config.base_faults)
     endpoint, own = None, config.session is None
     try:
         if own:
