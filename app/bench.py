@@ -89,6 +89,70 @@ def estop_latency(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
     return out
 
 
+class BaseSamples:
+    """(receive time, v, w) of every base odometry message, from the daemon's session."""
+
+    def __init__(self, session: zenoh.Session, robot: str) -> None:
+        self.samples: list[tuple[float, float, float]] = []
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(f"robot/{robot}/base/odom", self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        msg = json.loads(sample.payload.to_bytes())
+        with self._lock:
+            self.samples.append((time.monotonic(), float(msg.get("v", 0.0)),
+                                 float(msg.get("w", 0.0))))
+
+    def after(self, t0: float) -> list[tuple[float, float, float]]:
+        with self._lock:
+            return [s for s in self.samples if s[0] >= t0]
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def estop_latency_base(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
+    """E-stop while the base drives to the stance: until its odometry reports it still
+    (|v| < 5 mm/s, |w| < 0.01 rad/s; odometry at the SIP rate, 10 Hz) and the arm too."""
+    base = BaseSamples(robot.daemon.daemon.session, robot.name)
+    arm = ArmSamples(robot.daemon.daemon.session, robot.name)
+    total, base_only = [], []
+    try:
+        for i in range(repeats):
+            ok, reply = robot.pick(f"bench-base-{i}-{time.time()}")
+            task = reply["task"]
+            wait_until(lambda task=task: (s := base.after(time.monotonic() - 0.3)) and
+                       abs(s[-1][1]) > 0.05, 60.0, "base driving")
+            t0 = time.monotonic()
+            robot.client.estop(True)
+
+            def still(t0: float = t0) -> float | None:
+                b = next((s[0] for s in base.after(t0) if abs(s[1]) < 0.005
+                          and abs(s[2]) < 0.01), None)
+                a = arm.after(t0)
+                a_t = next((x[0] for x, y in zip(a, a[1:], strict=False) if x[1] == y[1]),
+                           None)
+                return None if b is None or a_t is None else (max(a_t, b) - t0, b - t0)
+
+            both = wait_until(still, 10.0, "base and arm still after the e-stop")
+            total.append(both[0])
+            base_only.append(both[1])
+            robot.wait_final(task, 10.0)
+            robot.client.estop(False)
+            robot.wait_mode("idle")
+    finally:
+        base.close()
+        arm.close()
+    client = robot.daemon.daemon.io.base.client
+    acks = []
+    for _ in range(5):
+        t = time.perf_counter()
+        client.send("estop", {}, 5.0)
+        acks.append(time.perf_counter() - t)
+    return {"all_still": _ms(total), "base_still": _ms(base_only),
+            "base_estop_command_ack": _ms(acks)}
+
+
 def tick_rate_while_planning(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
     daemon = robot.daemon.daemon
     rates, gaps = [], []
@@ -142,6 +206,13 @@ def main(args: Any) -> int:
         }
     finally:
         robot.close()
+    print("starting the daemon with the arm and the base ...", file=sys.stderr)
+    mobile = RobotUnderTest(Path(tempfile.mkdtemp(prefix="app-bench-")), time_scale=1.0,
+                            base=True, standoff=0.9)
+    try:
+        out["estop_latency_with_base"] = estop_latency_base(mobile, repeats)
+    finally:
+        mobile.close()
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -152,4 +223,10 @@ def main(args: Any) -> int:
               f"(configured {t['configured_hz']} Hz), longest gap {t['longest_gap_ms']} ms")
         for k, v in r.items():
             print(f"round trip {k}: median {v['median_ms']} ms, max {v['max_ms']} ms")
+        b = out["estop_latency_with_base"]
+        print(f"e-stop latency while the base drives (request -> base and arm still): median "
+              f"{b['all_still']['median_ms']} ms, max {b['all_still']['max_ms']} ms "
+              f"(base alone: median {b['base_still']['median_ms']} ms; odometry at 10 Hz; the "
+              f"base node acknowledges its estop command in "
+              f"{b['base_estop_command_ack']['median_ms']} ms)")
     return 0
