@@ -76,12 +76,12 @@ def test_device_errors_exit_1_in_one_line(tmp_path: Path) -> None:
     r = run("--port", str(tmp_path / "no-such-tty"), "info")
     assert r.returncode == 1
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
-    mute = PioneerEmulator(faults=Faults(silence_at=0.0, silence_for=None), time_scale=5.0)
+    mute = PioneerEmulator(realtime=False)
+    mute.feed = lambda data: None  # type: ignore[method-assign]  # hears nothing, says nothing
     try:
-        mute.feed(b"")  # silence counts from the first OPEN: open one, then it goes mute
-        port = mute.serve_pty()
-        r = run("--port", port, "--json", "drive", "0.2", "0", "3")
-        assert r.returncode in (0, 1)
+        r = run("--port", mute.serve_pty(), "info")
+        assert r.returncode == 1 and "NoAnswer" in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
     finally:
         mute.close()
 
