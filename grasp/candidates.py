@@ -75,24 +75,22 @@ class Support:
     table: float | None
     heights: Array | None
     column_top: Array | None = None
-    """Per surface voxel, the height of the highest voxel within 1.5 voxels of it
-    horizontally: how tall the object is there."""
+    """Per surface voxel, the height of the highest voxel in its and the 8 neighbouring
+    voxel columns: how tall the object is there."""
 
     @staticmethod
     def of(centres: Array, table: float | None, voxel: float) -> Support:
+        """Heights and column tops of voxel centres (on one lattice of edge ``voxel``)."""
         if table is None:
             return Support(None, None, None)
-        from scipy.spatial import cKDTree
+        from scipy.ndimage import maximum_filter
 
         heights = centres[:, 2] - table
-        tree = cKDTree(centres[:, :2])
-        near = tree.query_ball_point(centres[:, :2], 1.5 * voxel, return_sorted=False)
-        lengths = np.array([len(n) for n in near])
-        flat = np.concatenate(near).astype(np.int64)
-        owner = np.repeat(np.arange(len(centres)), lengths)
-        top = np.full(len(centres), -np.inf)
-        np.maximum.at(top, owner, heights[flat])
-        return Support(table, heights, top)
+        cols = np.rint((centres[:, :2] - centres[:, :2].min(axis=0)) / voxel).astype(np.int64)
+        grid = np.full(tuple(cols.max(axis=0) + 1), -np.inf)
+        np.maximum.at(grid, (cols[:, 0], cols[:, 1]), heights)
+        around = maximum_filter(grid, size=3, mode="constant", cval=-np.inf)
+        return Support(table, heights, around[cols[:, 0], cols[:, 1]])
 
     def shift_bound(self, p1: NDArray[np.int64], x: Array, config: PlannerConfig) -> Array:
         """Per frame, how far its pad centre may need to move along z (m), over every
