@@ -104,6 +104,7 @@ class SimRobot:
         self.katana_port = self._serve(katana)
         self.base_port = self._serve(base)
         self.coupling = Coupling(world, katana, base)
+        self.coupling.sync()  # the world stands where the emulators are from the start
         self._renders = RenderThread(world)
         self._physics = CouplingThread(self.coupling, throttle=config.throttle)
         self._server = WorldServer(session, config.robot, self._renders, self.true_state)
