@@ -1,7 +1,7 @@
 """Benchmarks of the base's pose estimate against the emulator (prints numbers; `--json`
 for machine output):
 
-    python -m hardware.base.bench drift [--seeds N] [--json]     # the drift table
+    python -m hardware.base.bench drift [--seeds N] [--json] [--plot F.png]  # drift table
     python -m hardware.base.bench consistency [--seeds N] [--json]
     python -m hardware.base.bench identify [--seeds N] [--json]  # MotionNoise from drift
 
@@ -12,7 +12,6 @@ SIP period (0.1 s), and optionally re-observes a landmark (the object) at the en
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -21,6 +20,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
+
+from common.cli import OneLineParser
 
 from .ekf import BasePoseEKF, MotionNoise, motion_jacobians
 from .geometry import compose, relative, wrap_angle
@@ -177,11 +178,17 @@ def _eval_seeds(n: int) -> range:
     return range(EVAL_SEED, EVAL_SEED + n)
 
 
-def drift_table(seeds: int, distances: Sequence[float] = (1.0, 2.0, 5.0)) -> list[dict]:
-    rows = []
+def drift_table(
+    seeds: int, distances: Sequence[float] = (1.0, 2.0, 5.0), plot: str | None = None
+) -> list[dict]:
+    """One row per distance, without and with a re-observation; `plot`: also draw the
+    final errors and the filter's 95 % ellipses into that PNG."""
+    rows, groups = [], {}
     for dist in distances:
         for reobs in (False, True):
+            print(f"drift: {dist:g} m, re-observed {reobs}", file=sys.stderr)
             runs = [simulate(s, dist, reobserve=reobs) for s in _eval_seeds(seeds)]
+            groups[dist, reobs] = runs
             pos = lambda r, w: float(np.hypot(*r.error(w)[:2]))  # noqa: E731
             rows.append(
                 {
@@ -199,14 +206,48 @@ def drift_table(seeds: int, distances: Sequence[float] = (1.0, 2.0, 5.0)) -> lis
                     **{k: v for k, v in consistency(runs).items() if k != "runs"},
                 }
             )
+    if plot:
+        _plot_drift(groups, distances, plot)
     return rows
 
 
+def _plot_drift(groups: dict, distances: Sequence[float], path: str) -> None:
+    """Final position errors (truth − estimate, mm, map x/y) per distance: odometry only
+    and after one re-observation, each with the filter's mean 95 % ellipse."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(distances), figsize=(4.2 * len(distances), 4.4))
+    t = np.linspace(0, 2 * np.pi, 100)
+    circle = np.vstack([np.cos(t), np.sin(t)]) * math.sqrt(5.991)
+    for ax, dist in zip(np.atleast_1d(axes), distances, strict=True):
+        for reobs, colour, label in ((False, "0.55", "odometry only"), (True, "C0", "re-observed")):
+            runs = groups[dist, reobs]
+            e = np.array([r.error()[:2] for r in runs]) * 1000
+            ax.scatter(e[:, 0], e[:, 1], s=6, color=colour, alpha=0.6, label=label)
+            P = np.mean([r.covariance[:2, :2] for r in runs], axis=0) * 1e6
+            ell = np.linalg.cholesky(P) @ circle
+            ax.plot(ell[0], ell[1], color=colour, lw=1.5)
+        ax.set_title(f"{dist:g} m straight drive")
+        ax.set_xlabel("error along x (mm)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("error along y (mm)")
+    np.atleast_1d(axes)[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle("Base pose error at the stop pose, with the EKF's 95 % ellipse")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hardware.base.bench", description=__doc__)
+    ap = OneLineParser(prog="python -m hardware.base.bench", description=__doc__)
     ap.add_argument("what", choices=("drift", "consistency", "identify"))
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--plot", metavar="FILE.png", help="drift: also draw the errors")
     args = ap.parse_args(argv)
     if args.seeds < 2:
         ap.error("--seeds must be at least 2")
@@ -219,7 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for d in (1.0, 2.0, 5.0)
         }
     else:
-        result = drift_table(args.seeds)
+        result = drift_table(args.seeds, plot=args.plot)
     if args.json:
         print(json.dumps(result))
     elif isinstance(result, list):
