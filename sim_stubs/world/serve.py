@@ -4,6 +4,8 @@
   (encoding ``image/png``), attachment JSON ``{"stamp" (unix s), "width", "height", "fx",
   "fy", "cx", "cy", "sim_time" (s), "id"?}`` (OpenCV pinhole). A bad request gets an
   error reply ``{"error": "<field>: <problem>"}``.
+- ``robot/<NAME>/camera/alive``: liveliness token while the camera is served (as the real
+  camera node declares it).
 - ``robot/<NAME>/sim/world``: reply JSON, the true state in ``map``
   (:meth:`sim_stubs.world.physics.World.true_state`).
 - ``robot/<NAME>/sim/picture``: request ``{"eye"?: [x, y, z], "target"?: [x, y, z] (map,
@@ -80,6 +82,7 @@ class WorldServer:
             session.declare_queryable(world_key(robot), self._submit(self._world)),
             session.declare_queryable(picture_key(robot), self._submit(self._picture)),
         ]
+        self._token = session.liveliness().declare_token(f"robot/{robot}/camera/alive")
 
     def _submit(self, handler: Callable[[zenoh.Query], None]) -> Callable[[zenoh.Query], None]:
         def callback(query: zenoh.Query) -> None:
@@ -157,7 +160,7 @@ class WorldServer:
         if self._closed:
             return
         self._closed = True
-        for q in self._queryables:
+        for q in (*self._queryables, self._token):
             try:
                 q.undeclare()
             except zenoh.ZError:

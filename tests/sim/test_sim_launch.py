@@ -81,6 +81,8 @@ def test_launch_serves_the_drivers_the_camera_and_the_true_state(sim_robot, tmp_
         base.write(bytes.fromhex("FAFB03000000"))  # ARCOS SYNC0: the base echoes it
         assert base.read(6) == bytes.fromhex("FAFB03000000")
 
+    alive = list(session.liveliness().get("robot/simtest/camera/alive", timeout=5.0))
+    assert [r.ok is not None for r in alive] == [True]
     reply = _get(session, "robot/simtest/camera/capture", json.dumps({"id": "c1"})).ok
     assert str(reply.encoding) == "image/png"
     meta = json.loads(reply.attachment.to_bytes())
