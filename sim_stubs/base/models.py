@@ -33,7 +33,12 @@ class RobotModel:
 
 P3DX = RobotModel()
 P3AT = RobotModel(
-    subclass="p3at", dist_conv=0.465, axle_mm=400.0, trans_vel_top=1200, rot_vel_top=300
+    subclass="p3at",
+    dist_conv=0.465,
+    axle_mm=400.0,
+    trans_vel_top=1200,
+    rot_vel_top=300,
+    trans_vel_max=1200,
 )
 MODELS = {"p3dx": P3DX, "p3at": P3AT}
 

@@ -200,3 +200,19 @@ def test_driver_over_tcp_and_a_dropped_connection() -> None:
     finally:
         base.close()
         emu.close()
+
+
+def test_dist_conv_of_the_subclass_the_robot_names() -> None:
+    from sim_stubs.base import P3AT
+
+    emu = PioneerEmulator(model=P3AT, time_scale=5.0, drift=NO_DRIFT)
+    base = PioneerBase.open(emu.serve_pty())
+    try:
+        assert base.identity.subclass == "p3at" and base.model.dist_conv == 0.465
+        assert base.limits()[0] <= 1.2
+        emu.set_odometry_pose(1.0, 0.5, 0.25)
+        o = base.wait_odometry(base.wait_odometry().seq + 2, 2.0)
+        assert o.pose == pytest.approx((1.0, 0.5, 0.25), abs=1e-3)
+    finally:
+        base.close()
+        emu.close()

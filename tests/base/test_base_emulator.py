@@ -246,3 +246,17 @@ def test_cli_rejects_bad_flags(argv: list[str], word: str, capsys) -> None:
         emulator_main(argv)
     assert e.value.code == 2
     assert word in capsys.readouterr().err
+
+
+def test_vel2_wheel_velocities(emu: PioneerEmulator) -> None:
+    c = Client(emu)
+    c.connect()
+    left, right = -5, 10  # × 20 mm/s, signed bytes: high byte left, low byte right
+    raw = ((left & 0xFF) << 8) | (right & 0xFF)
+    c.send(codec.command(Cmd.VEL2, raw - 0x10000 if raw >= 0x8000 else raw))
+    for _ in range(6):
+        emu.step(0.5)
+        c.send(codec.frame(Cmd.PULSE))
+    v, w = emu.velocity()
+    assert v == pytest.approx((left + right) * 0.01)
+    assert w == pytest.approx((right - left) * 0.02 / 0.357)
