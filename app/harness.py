@@ -49,19 +49,15 @@ def wait_until(check: Callable[[], Any], timeout: float, what: str, period: floa
         time.sleep(period)
 
 
-class EmulatedArm:
-    """The Katana emulator (child process, pty) and the real node on it (child process),
-    connected to `endpoint`. `kill_node()` / `start_node()` for fault tests."""
+class _Emulated:
+    """An emulator child process and the real driver node on its port (child process);
+    `kill_node()` / `start_node()` for fault tests."""
 
-    def __init__(self, robot: str, endpoint: str, time_scale: float = 4.0,
-                 faults: tuple[str, ...] = ()) -> None:
-        self.robot, self.endpoint = robot, endpoint
-        self.emulator, self.port = katana_emulator(time_scale, faults)
-        self.node: subprocess.Popen[str] | None = None
-        self.start_node()
+    node: subprocess.Popen[str] | None = None
+    emulator: subprocess.Popen[str]
 
     def start_node(self) -> None:
-        self.node = arm_node(self.port, self.robot, self.endpoint)
+        raise NotImplementedError
 
     def kill_node(self) -> None:
         if self.node is not None:
@@ -74,6 +70,19 @@ class EmulatedArm:
         if self.node is not None:
             procs.stop(self.node)
         procs.stop(self.emulator)
+
+
+class EmulatedArm(_Emulated):
+    """The Katana emulator (pty) and the real arm node, connected to `endpoint`."""
+
+    def __init__(self, robot: str, endpoint: str, time_scale: float = 4.0,
+                 faults: tuple[str, ...] = ()) -> None:
+        self.robot, self.endpoint = robot, endpoint
+        self.emulator, self.port = katana_emulator(time_scale, faults)
+        self.start_node()
+
+    def start_node(self) -> None:
+        self.node = arm_node(self.port, self.robot, self.endpoint)
 
 
 def wait_arm(session: zenoh.Session, robot: str, timeout: float = 30.0) -> None:
@@ -130,31 +139,18 @@ def box_model(at: tuple[float, float, float] = BOX_AT) -> dict:
             "normals": np.array(c.normals).round(5).tolist()}
 
 
-class EmulatedBase:
-    """The base emulator (child process, pty) and the real base node on it."""
+class EmulatedBase(_Emulated):
+    """The base emulator (pty) and the real base node, connected to `endpoint`."""
 
     def __init__(self, robot: str, endpoint: str, time_scale: float = 1.0) -> None:
         self.robot, self.endpoint = robot, endpoint
         self.emulator = procs.spawn("sim_stubs.base", ["--pty", "--time-scale", str(time_scale)])
         self.port = procs.first_line(self.emulator, "base emulator")
-        self.node: subprocess.Popen[str] | None = None
         self.start_node()
 
     def start_node(self) -> None:
         self.node = procs.spawn("hardware.base.node", ["--port", self.port, "--robot",
                                                        self.robot, "--connect", self.endpoint])
-
-    def kill_node(self) -> None:
-        if self.node is not None:
-            self.node.kill()
-            self.node.wait(5.0)
-            procs.stop(self.node)
-            self.node = None
-
-    def close(self) -> None:
-        if self.node is not None:
-            procs.stop(self.node)
-        procs.stop(self.emulator)
 
 
 class RobotUnderTest:

@@ -25,13 +25,13 @@ class PickRequest:
 
 
 def _position(obj: Any, field: str) -> np.ndarray:
+    """`obj["position"]` as 3 finite numbers; BadRequest names `field.position`."""
     if not isinstance(obj, dict):
         raise BadRequest(field, "must be an object {\"position\": [x, y, z]}")
-    return numbers(obj, "position", (3,)) if "position" in obj else _missing(f"{field}.position")
-
-
-def _missing(field: str) -> Any:
-    raise BadRequest(field, "missing")
+    try:
+        return numbers(obj, "position", (3,))
+    except BadRequest as exc:
+        raise BadRequest(f"{field}.{exc.field}", exc.message) from None
 
 
 def parse_pick(raw: bytes | None) -> PickRequest:
@@ -41,18 +41,8 @@ def parse_pick(raw: bytes | None) -> PickRequest:
     rid = validate_id(req["id"])
     if "object" not in req:
         raise BadRequest("object", "missing")
-    try:
-        target = _position(req["object"], "object")
-    except BadRequest as exc:
-        raise BadRequest(exc.field if exc.field.startswith("object") else
-                         f"object.{exc.field}", exc.message) from None
-    place = None
-    if req.get("place") is not None:
-        try:
-            place = _position(req["place"], "place")
-        except BadRequest as exc:
-            raise BadRequest(exc.field if exc.field.startswith("place") else
-                             f"place.{exc.field}", exc.message) from None
+    target = _position(req["object"], "object")
+    place = None if req.get("place") is None else _position(req["place"], "place")
     model = None
     obj = req["object"]
     if obj.get("model") is not None:

@@ -32,6 +32,13 @@ def _arm_in_map(stage: Stage, base_pose: tuple[float, float, float] | None = Non
     return geo.map_from_arm(base_pose or _pose(stage), s.base_from_plate, s.arm_model)
 
 
+def _arrived(here: tuple[float, float, float], stance: tuple[float, float, float],
+             distance: float = 0.02, angle: float = 0.03) -> bool:
+    """Whether the base at `here` already stands at `stance` (within m, rad)."""
+    return math.hypot(stance[0] - here[0], stance[1] - here[1]) < distance and \
+        abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < angle
+
+
 def _move(stage: Stage, joints, what: str) -> Script:
     """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
     out = yield stage.port.arm_move(joints, stage.settings.move_timeout)
@@ -137,7 +144,7 @@ class BuildModel(Stage):
         images = self.bb.get("images")
         frame0 = images[0][1]
         job = ProcessJob(build_cloud, [im[1].image for im in images], [im[0] for im in images],
-                         frame0.intrinsics.as_dict(), np.stack([im[2] for im in images]),
+                         frame0.intrinsics, np.stack([im[2] for im in images]),
                          tuple(self.bb.get("target")), 0.12, name="model")
         out = yield job
         self.bb.set("cloud", self.require(out, "model_failed"))
@@ -205,9 +212,7 @@ class DriveBase(Stage):
             self.say("no base on this robot: the arm works from where it stands", 1.0)
             return
         stance = self.bb.get("stance")
-        here = _pose(self)
-        if math.hypot(stance[0] - here[0], stance[1] - here[1]) < 0.02 and \
-                abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < 0.03:
+        if _arrived(_pose(self), stance):
             self.say("already at the stance", 1.0)
             return
         out = yield self.port.base_goto(stance, self.settings.timeouts["drive"])
@@ -227,8 +232,7 @@ class DriveToObserve(Stage):
             return
         here = _pose(self)
         stance = stance_for(np.asarray(self.bb.get("target")), here, self.settings.standoff)
-        if math.hypot(stance[0] - here[0], stance[1] - here[1]) < 0.02 and \
-                abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < 0.03:
+        if _arrived(here, stance):
             self.say("already at the stance", 1.0)
             return
         self.say(f"to the stance ({stance[0]:.2f}, {stance[1]:.2f}) m", 0.0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,13 +29,13 @@ class PlannedGrasp:
                 "width": round(self.width, 4), "F": round(self.score, 3)}
 
 
-def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: dict,
+def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
                 poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float,
                 say: Progress) -> tuple[np.ndarray, np.ndarray]:
-    """Orbit images with their camera poses (map) → the object's oriented cloud (points,
-    normals in map). Failed("model_failed", reason) when the images cannot give one."""
+    """Orbit images with their camera poses (map) and intrinsics
+    (perception.geometry.CameraIntrinsics) → the object's oriented cloud (points, normals
+    in map). Failed("model_failed", reason) when the images cannot give one."""
     from perception.cloud import Roi
-    from perception.geometry import CameraIntrinsics
     from perception.pipeline import build_model
     from perception.sfm import ReconstructionError
 
@@ -43,12 +44,9 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     def progress(message: str) -> None:
         say(float(next(steps, 0.95)), message)
 
-    intr = CameraIntrinsics(int(intrinsics["width"]), int(intrinsics["height"]),
-                            float(intrinsics["fx"]), float(intrinsics["fy"]),
-                            float(intrinsics["cx"]), float(intrinsics["cy"]))
     say(0.0, f"reconstructing from {len(images)} views")
     try:
-        result = build_model(list(images), list(names), intr, np.asarray(poses),
+        result = build_model(list(images), list(names), intrinsics, np.asarray(poses),
                              Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
                              progress=progress)
     except ReconstructionError as exc:

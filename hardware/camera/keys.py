@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from perception.geometry import CameraIntrinsics
+
 
 @dataclass(frozen=True)
 class CameraKeys:
@@ -24,17 +26,11 @@ class CameraKeys:
         return f"robot/{self.robot}/camera/alive"
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """OpenCV pinhole intrinsics (pixels; first pixel centre at (0, 0))."""
+Intrinsics = CameraIntrinsics
+"""OpenCV pinhole intrinsics (pixels; first pixel centre at (0, 0)), validated."""
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
 
-    def as_dict(self) -> dict[str, float]:
-        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
-                "cx": self.cx, "cy": self.cy}
+def intrinsics_dict(intr: CameraIntrinsics) -> dict[str, float]:
+    """The attachment's fields of `intr`."""
+    return {"width": intr.width, "height": intr.height, "fx": intr.fx, "fy": intr.fy,
+            "cx": intr.cx, "cy": intr.cy}

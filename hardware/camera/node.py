@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from .keys import CameraKeys, Intrinsics
+from .keys import CameraKeys, Intrinsics, intrinsics_dict
 
 log = logging.getLogger("hardware.camera.node")
 PNG = zenoh.Encoding.IMAGE_PNG
@@ -48,8 +48,11 @@ def load_intrinsics(path: str) -> Intrinsics:
         if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v <= 0:
             raise ValueError(f"camera file {path}: field {key!r} must be a positive number")
         vals[key] = v
-    return Intrinsics(int(vals["width"]), int(vals["height"]), float(vals["fx"]),
-                      float(vals["fy"]), float(vals["cx"]), float(vals["cy"]))
+    try:
+        return Intrinsics(int(vals["width"]), int(vals["height"]), float(vals["fx"]),
+                          float(vals["fy"]), float(vals["cx"]), float(vals["cy"]))
+    except ValueError as exc:
+        raise ValueError(f"camera file {path}: {exc}") from None
 
 
 class VideoSource:
@@ -124,7 +127,7 @@ class CameraNode:
             ok, png = cv2.imencode(".png", frame)
             if not ok:
                 raise CameraError("PNG encoding failed")
-            meta = {"stamp": time.time(), **self.intrinsics.as_dict()}
+            meta = {"stamp": time.time(), **intrinsics_dict(self.intrinsics)}
             query.reply(self.keys.capture, png.tobytes(), encoding=PNG,
                         attachment=json.dumps(meta))
         except CameraError as exc:

@@ -74,5 +74,5 @@ def test_bad_sources_and_files(tmp_path):
     with pytest.raises(CaptureError, match="attachment"):
         decode_reply(b"x", None)
     with pytest.raises(CaptureError, match="PNG"):
-        decode_reply(b"not png", json.dumps({"stamp": 0, "width": 1, "height": 1, "fx": 1,
+        decode_reply(b"not png", json.dumps({"stamp": 0, "width": 8, "height": 8, "fx": 1,
                                              "fy": 1, "cx": 0, "cy": 0}).encode())
