@@ -16,6 +16,7 @@ Thread-safe: one lock guards the state; the world reads it from its own thread.
 
 from __future__ import annotations
 
+import math
 import random
 import struct
 import threading
@@ -23,7 +24,6 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,10 +31,8 @@ from . import constants as c
 from .encoders import KATANA_6M180, ArmSpec
 from .framing import error_frame, error_text, reply_frame
 from .motor import CRASH_LIMIT, Motor
+from .servers import PtyServer, Server, TcpServer
 from .spline import Linear, Polynomial, Segment
-
-if TYPE_CHECKING:
-    from .servers import Server
 
 IDENTIFICATION = "Katana 6M180 emulator (sim_stubs.katana)"
 SEARCH_BEYOND = 31000  # |target| above this on an uncalibrated motor: search the stop
@@ -185,6 +183,8 @@ class KatanaFirmware:
             mot = self._motor_at(index)
             if encoder is None:
                 mot.clear_block(t)
+            elif not math.isfinite(encoder):
+                raise ValueError(f"block position {encoder} of motor {index} is not finite")
             else:
                 mot.set_block(encoder - mot.shift, t)
 
@@ -198,8 +198,6 @@ class KatanaFirmware:
 
     def serve_pty(self) -> str:
         """Serve this firmware on a new pseudo-terminal from a thread; its device path."""
-        from .servers import PtyServer
-
         server = PtyServer(self)
         self._servers.append(server)
         return server.path
@@ -207,8 +205,6 @@ class KatanaFirmware:
     def serve_tcp(self, port: int = 0, host: str = "127.0.0.1") -> int:
         """Serve this firmware on TCP `host:port` from a thread (0: a free port); the port
         (clients open ``socket://host:port``). OSError if it cannot listen."""
-        from .servers import TcpServer
-
         server = TcpServer(self, port, host)
         self._servers.append(server)
         return server.port

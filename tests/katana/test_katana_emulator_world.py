@@ -108,6 +108,10 @@ def test_crash_motor_from_outside() -> None:
     assert flags(f)[2] == 8
     with pytest.raises(IndexError):
         f.crash_motor(6)
+    with pytest.raises(IndexError):
+        f.block_motor(-1, 0)
+    with pytest.raises(ValueError, match="not finite"):
+        f.block_motor(GRIPPER, float("nan"))  # type: ignore[arg-type]
 
 
 def test_clock_and_its_scale() -> None:
