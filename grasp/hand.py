@@ -54,9 +54,10 @@ def hand_boxes(hand: HandGeometry, width: ArrayLike, *, opening: ArrayLike | Non
     t, hw, hl = hand.finger_thickness, 0.5 * hand.pad_width, 0.5 * hand.pad_length
 
     def box(name, cx, cz, hx, hz, face=None):
-        centre = np.column_stack([np.broadcast_to(cx, n), np.zeros(n), np.broadcast_to(cz, n)])
-        half = np.column_stack([np.broadcast_to(hx, n), np.full(n, hw), np.broadcast_to(hz, n)])
-        return Box(name, centre.astype(float), half.astype(float), face)
+        centre, half = np.zeros((n, 3)), np.empty((n, 3))
+        centre[:, 0], centre[:, 2] = cx, cz
+        half[:, 0], half[:, 1], half[:, 2] = hx, hw, hz
+        return Box(name, centre, half, face)
 
     boxes = [box("finger1", -(0.5 * w + 0.5 * t), 0.0, 0.5 * t, hl, "+"),
              box("finger2", 0.5 * w + 0.5 * t, 0.0, 0.5 * t, hl, "-")]

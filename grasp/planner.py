@@ -109,11 +109,12 @@ def _unit_gravity(gravity: ArrayLike) -> Array:
 def check_extent(cloud: OrientedCloud, voxel_size: float) -> None:
     """Raise :class:`CloudError` when the cloud's coordinates or its voxel grid are out of
     bounds (see ``MAX_COORDINATE``, ``MAX_GRID_CELLS``); the message names the limit."""
-    biggest = float(np.abs(cloud.points).max())
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    biggest = float(max(-lo.min(), hi.max()))
     if biggest > MAX_COORDINATE:
         raise CloudError(f"cloud coordinates reach {biggest:.3g} m, beyond ±{MAX_COORDINATE:g} m: "
                          "not an object model in metres")
-    extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
+    extent = hi - lo
     cells = float(np.prod(np.floor(extent / voxel_size) + 3))
     if cells > MAX_GRID_CELLS:
         raise CloudError(
@@ -185,9 +186,7 @@ def plan(
         raise CloudError(f"table height must be finite, got {table!r}")
     g = _unit_gravity(gravity)
     t_start = time.perf_counter()
-    biggest = float(np.abs(cloud.points).max())
-    if biggest > MAX_COORDINATE:
-        check_extent(cloud, config.voxel_size)
+    check_extent(cloud, np.inf)  # coordinates first: the clusters need finite cells
     cloud, note = drop_far_clusters(cloud)
     notes = (note,) if note else ()
     check_extent(cloud, config.voxel_size)
@@ -300,7 +299,7 @@ def _best_first(
     while lo < len(order):
         idx = order[lo:lo + size]
         lo += len(idx)
-        size = min(2 * size, batch)  # small first: the best grasps are usually near the top
+        size = min(size + size // 2, batch)  # small first: the best are usually near the top
         t0 = time.perf_counter()
         poses = pose_of(idx)
         hits = hand_collides(poses, cand.width[idx], solid, config)
