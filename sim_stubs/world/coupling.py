@@ -103,9 +103,9 @@ class Coupling:
         base = self.base.true_pose() if self.base is not None else self.world.config.base_start
         return t, q, base, grip
 
-    def sync(self) -> StepReport | None:
-        """One round: read the emulators, step the world to their time, feed back.
-        Returns the world's report, or None when no physics step was due."""
+    def sync(self) -> StepReport:
+        """One round: read the emulators, step the world to their time, feed back; the
+        world's report of the round."""
         t, q, base, grip = self._inputs()
         w = self.world
         with w.lock:

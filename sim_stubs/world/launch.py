@@ -101,14 +101,21 @@ class SimRobot:
         self.world, self.katana, self.base = world, katana, base
         self.endpoint = endpoint
         self._session, self._own_session = session, own_session
-        self.katana_port = self._serve(katana)
-        self.base_port = self._serve(base)
-        self.coupling = Coupling(world, katana, base)
-        self.coupling.sync()  # the world stands where the emulators are from the start
-        self._renders = RenderThread(world)
-        self._physics = CouplingThread(self.coupling, throttle=config.throttle)
-        self._server = WorldServer(session, config.robot, self._renders, self.true_state)
         self._closed = False
+        self._server: WorldServer | None = None
+        self._physics: CouplingThread | None = None
+        self._renders: RenderThread | None = None
+        try:
+            self.katana_port = self._serve(katana)
+            self.base_port = self._serve(base)
+            self.coupling = Coupling(world, katana, base)
+            self.coupling.sync()  # the world stands where the emulators are from the start
+            self._renders = RenderThread(world)
+            self._physics = CouplingThread(self.coupling, throttle=config.throttle)
+            self._server = WorldServer(session, config.robot, self._renders, self.true_state)
+        except BaseException:
+            self.close()
+            raise
 
     def _serve(self, emulator: Any) -> str:
         if self.config.ports == "tcp":
@@ -122,9 +129,7 @@ class SimRobot:
         stats = self.coupling.stats
         state["physics"] = {"crashes": stats.crashes, "gripper_blocks": stats.blocks,
                             "base_bumps": stats.bumps, "skipped": stats.skipped,
-                            "time_scale": self._physics.time_scale,
-                            "error": None if self._physics.error is None
-                            else str(self._physics.error)}
+                            "time_scale": self.time_scale, "error": self._physics_error()}
         return state
 
     def picture(self, path: str | Path | None = None, eye: ArrayLike | None = None,
@@ -145,6 +150,8 @@ class SimRobot:
             t = view[1] if target is None else np.asarray(target, float)
             return encode_png(r.picture(e, t, size))
 
+        if self._renders is None or self._closed:
+            raise RuntimeError("the simulated robot is closed")
         png = self._renders.call(shoot)
         if path is not None:
             Path(path).write_bytes(png)
@@ -156,10 +163,14 @@ class SimRobot:
         with self.world.lock:
             self.world.set_squeeze(newtons)
 
+    def _physics_error(self) -> str | None:
+        error = None if self._physics is None else self._physics.error
+        return None if error is None else str(error)
+
     @property
     def time_scale(self) -> float:
         """The emulators' time scale now (the requested one unless throttled)."""
-        return self._physics.time_scale
+        return self._physics.time_scale if self._physics is not None else self.config.time_scale
 
     def placement_error(self, target: ArrayLike) -> float:
         """Horizontal distance (m) from the object's true position to ``target`` (x, y[, z]
@@ -174,11 +185,9 @@ class SimRobot:
         if self._closed:
             return
         self._closed = True
-        self._server.close()
-        self._physics.close()
-        self._renders.close()
-        for emulator in (self.katana, self.base):
-            emulator.close()
+        for part in (self._server, self._physics, self._renders, self.katana, self.base):
+            if part is not None:
+                part.close()
         if self._own_session:
             self._session.close()
 
@@ -204,8 +213,8 @@ def launch(config: SimConfig = SimConfig()) -> SimRobot:
             session = _session(endpoint)
         else:
             session = config.session  # type: ignore[assignment]
-        return SimRobot(config, world, katana, base, session, own, endpoint)
     except BaseException:
         katana.close()
         base.close()
         raise
+    return SimRobot(config, world, katana, base, session, own, endpoint)

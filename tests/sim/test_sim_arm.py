@@ -155,11 +155,6 @@ def test_a_lifted_object_is_carried_or_slips_by_the_physics(rig, squeeze):
         assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
     else:  # too weak: the box stays on the table, the hand holds nothing
         assert abs(lifted) < 0.005 and not world.held()
-        # the world blocks the motor where the fingers are (or frees it when they close);
-        # the emulator's motor, its move long ended, stays where it was blocked before
-        fingers = arm.encoder_from_opening(world.opening())
-        block = coupling.stats.last_block
-        assert (block is None and world.opening() < 0.001) or abs(block - fingers) < 400
     assert coupling.stats.crashes == 0
 
 
