@@ -58,6 +58,7 @@ ARM_MOTORS = tuple(range(1, NUM_JOINTS + 1))
 TARGET_ROUNDS = 4  # rounds of the transport's tries for a `C` target (12 attempts in all)
 MAX_READ_FAILURES = 8  # failed state reads in a row that end a wait
 STOP_TIMEOUT = 5.0  # s for stop() to confirm every motor still
+STOP_REPLY_TIMEOUT = 0.1  # s per reply during a stop (the slowest, N, takes 40–55 ms)
 STILL_TICKS = 3  # a motor moving less than this between two reads stands still
 T = TypeVar("T")
 
@@ -488,11 +489,12 @@ class Katana:
         Every motor gets `C, SID, 8, position` (retried like any target) whatever the
         others answer; then flags and positions are read back until every motor is
         confirmed still (not moving and within STILL_TICKS between two reads); a motor
-        still moving is frozen again at its newest position. Raises StopUnconfirmed naming
-        the motors not confirmed within `timeout` s, DeviceLost when the port fails."""
+        still moving is frozen again at its newest position. The stop holds the link and
+        waits at most STOP_REPLY_TIMEOUT per reply. Raises StopUnconfirmed naming the
+        motors not confirmed within `timeout` s, DeviceLost when the port fails."""
         t0 = time.monotonic()
         self._stop.set()
-        with self._stop_lock:
+        with self._stop_lock, self.transport.urgent(STOP_REPLY_TIMEOUT):
             deadline = t0 + timeout
             enc = self._attempt(self.read_encoders, rounds=1)
             flags = self._attempt(self.read_flags, rounds=1)
@@ -593,8 +595,17 @@ class Katana:
         self._retry(lambda: self._exchange_ack(request, what, motion))
 
     def _exchange_ack(self, request: p.Request[p.Ack], what: str, motion: bool = False) -> None:
+        """One acknowledged command. A `motion` command is sent only if no stop has been
+        requested, checked under the link's lock: a stop raises its flag before it takes
+        the link, so a target cannot slip in behind the stop's freeze."""
         try:
-            ack = self.transport.exchange(request)
+            if motion:
+                with self.transport.lock:
+                    if self._stop.is_set():
+                        raise MoveAborted(f"{what or 'motion'} not sent: the arm is stopping")
+                    ack = self.transport.exchange(request)
+            else:
+                ack = self.transport.exchange(request)
         except FirmwareError as e:
             if motion:
                 raise self._refusal(what, f"firmware error {e.code}: {e.text}", e.code) from e

@@ -87,13 +87,26 @@ def bench_encoder_read(reads: int) -> dict[str, Any]:
     }
 
 
-SAFETY_LINES = ((0.0, 0.0), (0.1, 0.0), (0.3, 0.0), (0.3, 0.05))  # (corrupt, lost) rates
+# (corrupt rate, lost rate, emulated encoder-read latency s)
+SAFETY_LINES = (
+    (0.0, 0.0, 0.0),
+    (0.1, 0.0, 0.0),
+    (0.3, 0.0, 0.0),
+    (0.3, 0.05, 0.0),
+    (0.3, 0.05, 0.045),
+)
 SAFETY_POSES = ([0.5, 1.0, 0.3, -0.2, 0.4], [0.0, 0.5, 0.0, 0.0, 0.0])
 STOP_FROM = [2.5, 1.0, 0.0, 0.0, 0.0]
 
 
 def _safety_line(
-    corrupt: float, lost: float, moves: int, stops: int, read_timeout: float, seed: int
+    corrupt: float,
+    lost: float,
+    latency: float,
+    moves: int,
+    stops: int,
+    read_timeout: float,
+    seed: int,
 ) -> dict[str, Any]:
     import logging
 
@@ -101,6 +114,7 @@ def _safety_line(
 
     logging.getLogger("hardware.katana").setLevel(logging.ERROR)  # retries are expected
     flags = ["--corrupt-rate", str(corrupt), "--drop-rate", str(lost), "--seed", str(seed)]
+    flags += ["--read-latency", str(latency)]
     ok_moves, latencies, stop_failures = 0, [], 0
     with emulator_process(*flags, "--time-scale", "10") as path:
         with Katana.open(path, timeout=read_timeout) as arm:
@@ -129,6 +143,7 @@ def _safety_line(
     return {
         "corrupt_rate": corrupt,
         "lost_rate": lost,
+        "read_latency_s": latency,
         "moves": moves,
         "move_success_rate": ok_moves / max(moves, 1),
         "stops": stops,
@@ -145,12 +160,12 @@ def _safety_line(
 def bench_safety(moves: int, stops: int, read_timeout: float) -> dict[str, Any]:
     """Move success rate and stop latency on lines with corrupted and lost replies."""
     lines = {}
-    for corrupt, lost in SAFETY_LINES:
-        name = f"corrupt_{round(corrupt * 100)}pct" + (
-            f"_lost_{round(lost * 100)}pct" if lost else ""
-        )
+    for corrupt, lost, latency in SAFETY_LINES:
+        name = f"corrupt_{round(corrupt * 100)}pct"
+        name += f"_lost_{round(lost * 100)}pct" if lost else ""
+        name += f"_reads_{round(latency * 1000)}ms" if latency else ""
         print(f"bench: safety {name} …", file=sys.stderr, flush=True)
-        lines[name] = _safety_line(corrupt, lost, moves, stops, read_timeout, seed=7)
+        lines[name] = _safety_line(corrupt, lost, latency, moves, stops, read_timeout, seed=7)
     worst = lines[list(lines)[-1]]
     return {
         "read_timeout_s": read_timeout,

@@ -14,9 +14,11 @@ so that concurrent callers never interleave frames.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -121,6 +123,22 @@ class Transport:
         with self._lock:
             self.close()
             self._port = open_port(self._url, self._timeout)
+
+    @contextlib.contextmanager
+    def urgent(self, reply_timeout: float) -> Iterator[None]:
+        """Hold the link and wait at most `reply_timeout` s (never longer than the
+        configured timeout) for each reply until the block ends: for the stop, where a
+        lost reply must not cost KNI's full 0.3 s. Other threads' exchanges wait."""
+        with self._lock:
+            old = self._port.timeout
+            self._port.timeout = min(reply_timeout, old) if old else reply_timeout
+            try:
+                yield
+            finally:
+                try:
+                    self._port.timeout = old
+                except _PORT_ERRORS as e:  # the port failed meanwhile: DeviceLost was raised
+                    log.debug("restoring the reply timeout: %s", e)
 
     def __enter__(self) -> Transport:
         return self
