@@ -76,11 +76,13 @@ def test_the_wrist_camera_sees_from_the_hand_at_its_calibrated_pose():
     finally:
         renderer.close()
     k = config.intrinsics
-    # the ray through the principal point meets the table top z = 0.10 at this depth
-    axis, centre = camera[:3, 2], camera[:3, 3]
-    expected = (0.10 - centre[2]) / axis[2]
-    assert depth[round(k.cy), round(k.cx)] == np.float32(depth[round(k.cy), round(k.cx)])
-    assert abs(float(depth[round(k.cy), round(k.cx)]) - expected) < 1e-3
+    # the rays through these pixels meet the table top z = 0.10 at depth t along the
+    # optical axis: c + t · R · K⁻¹ (u, v, 1)
+    for u, v in ((k.cx, k.cy), (k.cx - 150, k.cy - 100), (k.cx - 250, k.cy - 180),
+                 (k.cx, k.cy - 200)):
+        ray = camera[:3, :3] @ np.linalg.solve(k.matrix, [u, v, 1.0])
+        expected = (0.10 - camera[2, 3]) / ray[2]
+        assert abs(float(depth[round(v), round(u)]) - expected) < 1e-3
 
 
 def test_the_base_follows_the_emulators_true_pose(rig):
