@@ -153,8 +153,9 @@ class KatanaFirmware:
         if not value > 0:
             raise ValueError("time_scale must be positive")
         with self._lock:
-            self._base_emulated, self._base_real = self.now(), self._clock()
-            self._scale = float(value)
+            real = self._clock()  # one reading: the emulated clock neither jumps nor stalls
+            self._base_emulated += (real - self._base_real) * self._scale
+            self._base_real, self._scale = real, float(value)
 
     # ---- the simulated world's API -----------------------------------------------------
 
