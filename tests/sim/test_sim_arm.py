@@ -200,3 +200,18 @@ def test_a_held_object_is_carried_by_the_base_and_placed(rig):
         assert coupling.stats.crashes == 0
     finally:
         base.close()
+
+
+def test_the_drivers_kinematics_agree_with_the_world_without_injected_errors():
+    """What the robot believes (the driver's forward kinematics of its joints) is the
+    world's truth when no mount or calibration error is injected."""
+    from hardware.katana.kinematics import forward as driver_forward
+    from sim_stubs.world.physics import World
+
+    world = World(WorldConfig(table=TableSpec((2.5, 0.0, 0.4)), texture_size=SMALL_TEXTURES),
+                  settle=0.0)
+    rng = np.random.default_rng(7)
+    for q in rng.uniform(arm.JOINT_LOWER, arm.JOINT_UPPER, (20, 5)):
+        world.teleport(q, (0.3, -0.2, 0.7))
+        tool_in_arm = np.linalg.inv(world.arm_frame_pose()) @ world.tool_pose()
+        np.testing.assert_allclose(tool_in_arm, driver_forward(q), atol=1e-9)
