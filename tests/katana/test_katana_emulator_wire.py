@@ -6,6 +6,8 @@ through the driver's codec, so a mistake mirrored in the driver shows up here.""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -161,3 +163,18 @@ def test_any_payload_gets_a_checked_reply_or_silence(payload: bytes) -> None:
         assert reply is None or int.from_bytes(reply[-2:], "big") == textbook_crc(reply[:-2])
         clock.t += 0.37
     assert f.respond(b"Z") == bytes.fromhex("7a e3 81")
+
+
+def test_the_emulator_imports_nothing_from_hardware() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, sim_stubs.katana, sim_stubs.katana.cli, sim_stubs.katana.probe; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'hardware'))"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
