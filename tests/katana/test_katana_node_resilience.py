@@ -135,3 +135,33 @@ def test_a_motion_from_a_client_that_never_beats_is_rejected(node_rig) -> None:
     ok, body = rig.get("move", json.dumps({"client": "ghost", "joints": FAR}))
     assert not ok and body["code"] == "no_heartbeat" and "client ghost" in body["error"]
     assert observer.move([0.5, 1.0, 0.3, -0.2, 0.4]).ok  # its own heartbeat counts
+
+
+def test_the_node_moves_and_stops_on_a_bad_line(node_rig, until) -> None:
+    rig = node_rig(
+        "--corrupt-rate",
+        "0.3",
+        "--drop-rate",
+        "0.05",
+        "--seed",
+        "5",
+        time_scale=1.0,
+        read_timeout=0.1,
+    )
+    client = rig.client()
+    assert client.move([0.5, 1.0, 0.3, -0.2, 0.4], timeout=30).ok
+    pending = client.send_async("move", {"joints": FAR})
+    until(lambda: (client.state() or {}).get("moving"), 10, "the move starts")
+    assert client.stop().ok
+    assert pending.result(30).status == "stopped"
+    still: list[dict] = []
+
+    def standing() -> bool:  # on this line some samples carry only the read's error
+        s = client.state()
+        if s.get("encoders") is not None and s.get("moving") is False:
+            still.append(s)
+        return bool(still)
+
+    until(standing, 10, "a sample with the arm standing still")
+    target = default_model().encoders_from_joints(FAR)[0]
+    assert abs(still[-1]["encoders"][0] - target) > 1000

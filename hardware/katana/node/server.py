@@ -265,7 +265,8 @@ class ArmNode:
             cmd = parse(name, req, self.arm.model, require_client=self.watchdog.enabled)
         except (BadRequest, TargetOutOfRange) as e:
             code = "bad_request" if isinstance(e, BadRequest) else "out_of_range"
-            self._finish(answer, rid, name, Outcome("rejected", code, str(e)))
+            # nothing ran: not recorded, so the id may be sent again with a good payload
+            self._finish(answer, rid, name, Outcome("rejected", code, str(e)), False)
             return
         if self.device.lost:
             self._finish(
