@@ -119,14 +119,28 @@ class BasePoseEKF:
         self._kf.predict()
 
     def update_landmark(
-        self, measured_in_base: ArrayLike, landmark_in_map: ArrayLike, R: ArrayLike
-    ) -> None:
+        self,
+        measured_in_base: ArrayLike,
+        landmark_in_map: ArrayLike,
+        R: ArrayLike,
+        gate: float | None = None,
+    ) -> bool:
         """Correct with a landmark's pose (x, y, theta) measured in base_link, whose pose
-        in map is known, with measurement covariance R (3 × 3, m², rad²)."""
+        in map is known, with measurement covariance R (3 × 3, m², rad²). `gate`: skip
+        the update (state untouched, False returned) when the normalised innovation
+        squared exceeds it (e.g. 16.27, χ²₃ at 0.999: a wrong registration). The NIS is
+        kept in `last_nis` either way."""
         z = _vector(measured_in_base, "measured_in_base").reshape(3, 1)
         landmark = _vector(landmark_in_map, "landmark_in_map")
         R = _covariance(R, "R")
         kf = self._kf
+        x = kf.x
+        y = _residual(z, _landmark_h(x, landmark))
+        H = _landmark_H(x, landmark)
+        S = H @ kf.P @ H.T + R
+        self.last_nis = float((y.T @ np.linalg.solve(S, y))[0, 0])
+        if gate is not None and self.last_nis > gate:
+            return False
         kf.update(
             z,
             _landmark_H,
@@ -138,7 +152,7 @@ class BasePoseEKF:
         )
         kf.x[2, 0] = wrap_angle(float(kf.x[2, 0]))
         kf.P = (kf.P + kf.P.T) / 2
-        self.last_nis = float((kf.y.T @ np.linalg.solve(kf.S, kf.y))[0, 0])
+        return True
 
 
 def propagate_covariance(

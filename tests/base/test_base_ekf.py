@@ -52,6 +52,16 @@ def test_landmark_update_pulls_to_truth() -> None:
     assert ekf.last_nis is not None and ekf.last_nis > 0
 
 
+def test_landmark_gate_rejects_an_outlier() -> None:
+    ekf = BasePoseEKF((1.0, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    landmark = (1.6, 0.0, 0.0)
+    wrong = relative((1.3, 0.2, 0.0), landmark)  # a registration 36 cm off
+    assert ekf.update_landmark(wrong, landmark, np.eye(3) * 1e-6, gate=16.27) is False
+    assert np.allclose(ekf.mean, (1.0, 0.0, 0.0)) and ekf.last_nis > 16.27
+    right = relative((1.005, 0.0, 0.0), landmark)
+    assert ekf.update_landmark(right, landmark, np.eye(3) * 1e-6, gate=16.27) is True
+
+
 def test_landmark_heading_residual_wraps() -> None:
     truth = (0.0, 0.0, math.pi - 0.01)
     ekf = BasePoseEKF((0.0, 0.0, -math.pi + 0.01), np.diag([1e-4, 1e-4, 1e-2]))
