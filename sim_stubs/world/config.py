@@ -55,7 +55,8 @@ class WorldConfig:
     :class:`WorldObject`), the seed (object placement on the table, textures), the table,
     the base's start pose (x, y, θ in map), the hand (METHOD §6 geometry, each finger's
     force limit ``squeeze`` in N, the pads' friction µ), the wrist camera and its
-    intrinsics, the physics time step (s) and the texture resolution (texels). Errors a
+    intrinsics, the physics time step (s) and the texture resolution (texels), where the
+    seed may put the object (:meth:`placement`). Errors a
     real robot has: ``mount_error`` (the arm's plate off its nominal place, m and rad) and
     ``camera_error`` (the camera off its calibration), zero by default."""
 
@@ -71,6 +72,7 @@ class WorldConfig:
     timestep: float = 0.002
     texture_size: int = 1024
     object_margin: float = 0.15
+    object_band: tuple[float, float] = (0.08, 0.22)
     object_pose: tuple[float, float, float] | None = None
     mount_error: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     camera_error: tuple[float, float, float, float, float, float] = (0.0,) * 6
@@ -101,12 +103,21 @@ class WorldConfig:
 
     def placement(self) -> tuple[float, float, float]:
         """The object's start (x, y, yaw) on the table (map, m, rad): ``object_pose`` if
-        given, else drawn from the seed inside the table less ``object_margin``."""
+        given, else drawn from the seed: ``object_band`` (m) in from the table edge that
+        faces the base's start (where the short-armed robot can reach it without its arm
+        column meeting the edge), along that edge anywhere but ``object_margin`` from the
+        corners, any yaw."""
         if self.object_pose is not None:
             return self.object_pose
         rng = np.random.default_rng(self.seed)
-        cx, cy, _ = self.table.center
-        hx = max(self.table.size[0] / 2 - self.object_margin, 0.0)
-        hy = max(self.table.size[1] / 2 - self.object_margin, 0.0)
-        x, y = cx + rng.uniform(-hx, hx), cy + rng.uniform(-hy, hy)
-        return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
+        centre = np.array(self.table.center[:2], dtype=float)
+        half = np.array(self.table.size, dtype=float) / 2
+        towards = np.array(self.base_start[:2], dtype=float) - centre
+        axis = int(np.argmax(np.abs(towards) / half))  # the edge the base looks at
+        side = 1.0 if towards[axis] >= 0 else -1.0
+        inward = float(rng.uniform(*self.object_band))
+        along = float(rng.uniform(-1.0, 1.0)) * max(half[1 - axis] - self.object_margin, 0.0)
+        point = centre.copy()
+        point[axis] += side * (half[axis] - min(inward, half[axis]))
+        point[1 - axis] += along
+        return float(point[0]), float(point[1]), float(rng.uniform(-math.pi, math.pi))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from sim_stubs.objects import BUILTIN_OBJECTS, ObjectMesh, builtin_object
 from sim_stubs.physics import OBJECTS, PhysObject
-from sim_stubs.physics.parts import Part, box, cylinder, quat_about
+from sim_stubs.physics.parts import Part, box, cylinder, hull, quat_about
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +64,8 @@ def _wall(radius_in: float, radius_out: float, z0: float, z1: float, staves: int
 
 def _builtin_parts(name: str) -> tuple[Part, ...]:
     """Convex parts approximating the perception world's mesh ``name`` (densities give
-    0.15 kg for the box, 0.10 kg the container, 0.20 kg the cylinder, 0.15 kg the mug)."""
+    0.15 kg for the box, 0.10 kg the container, 0.20 kg the cylinder, 0.15 kg the mug);
+    () for a mesh without parts of its own here."""
     if name == "box":
         return (box(0.030, 0.120, 0.060, (0.0, 0.0, 0.030), density=694.0),)
     if name == "cylinder":
@@ -80,14 +81,16 @@ def _builtin_parts(name: str) -> tuple[Part, ...]:
                 box(0.030, t, t, (0.053, 0.0, 0.020), density=1100.0),
                 box(0.030, t, t, (0.053, 0.0, 0.075), density=1100.0),
                 box(t, t, 0.067, (0.068, 0.0, 0.0475), density=1100.0))
-    raise ValueError(f"no built-in parts for '{name}'")
+    return ()
 
 
 def world_object(name: str) -> WorldObject:
-    """The world object called ``name`` (one of :data:`OBJECT_NAMES`)."""
+    """The world object called ``name`` (one of :data:`OBJECT_NAMES`). A perception object
+    without parts of its own here collides as the convex hull of its mesh."""
     if name in BUILTIN_OBJECTS:
-        phys = PhysObject(name, "perception", _builtin_parts(name))
-        return WorldObject(phys, builtin_object(name))
+        mesh = builtin_object(name)
+        parts = _builtin_parts(name) or (hull(mesh.vertices),)
+        return WorldObject(PhysObject(name, "perception", parts), mesh)
     if name not in OBJECTS:
         raise ValueError(f"unknown object '{name}' (known: {', '.join(OBJECT_NAMES)})")
     return WorldObject(OBJECTS[name])
