@@ -66,7 +66,7 @@ def test_increments_compose_to_the_pose(emulated_base) -> None:
 
 
 def test_keepalive_holds_the_watchdog_off_during_a_10_s_drive(emulated_base) -> None:
-    base, emu = emulated_base()
+    base, emu = emulated_base(time_scale=2.0)  # 1 s of wall time inside the watchdog
     base.motors(True)
     base.set_velocity(0.2, 0.0)
     wait_until(lambda: emu.now() > 11.0, 15, "11 emulated seconds")
