@@ -2,6 +2,7 @@
 
     python -m app run --config robot.toml
     python -m app run --sim [--object NAME] [--seed S] [--robot NAME] [--listen EP]
+        [--config robot.toml (its pick settings)] [--base-start X,Y,THETA] [--time-scale K]
     python -m app router --config router.json5
     python -m app bench [--json]
 
@@ -23,6 +24,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 log = logging.getLogger("app")
+
+
+def _pose3(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, th = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (m, m, rad), got {text!r}") from None
+    return x, y, th
 
 
 def free_endpoint() -> str:
@@ -51,9 +60,12 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         if args.sim:
-            config = DaemonConfig(robot=args.robot or "sim",
-                                  journal=Path(args.journal or Path(tempfile.mkdtemp(
-                                      prefix="unseen-grasp-")) / "journal.sqlite"))
+            base_cfg = load(args.config) if args.config else DaemonConfig()
+            config = dataclasses.replace(
+                base_cfg, robot=args.robot or "sim",
+                journal=Path(args.journal or Path(tempfile.mkdtemp(
+                    prefix="unseen-grasp-")) / "journal.sqlite"),
+                zenoh=SessionOptions())
         elif args.config:
             config = load(args.config)
             if args.robot:
@@ -86,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             sim = simmod.launch(config.robot, config.zenoh.listen[0], args.object, args.seed,
-                                args.time_scale, session)
+                                args.time_scale, session, args.base_start)
         except (procs.ChildError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             session.close()
@@ -128,6 +140,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--journal", help="journal file (overrides the config)")
     r.add_argument("--time-scale", type=float, default=1.0,
                    help="--sim: the emulators' clock speed-up")
+    r.add_argument("--base-start", type=_pose3, metavar="X,Y,THETA",
+                   help="--sim: where the world puts the base (map; default the world's)")
     r.add_argument("-v", "--verbose", action="store_true")
     ro = sub.add_parser("router", help="the authenticated Zenoh router")
     ro.add_argument("--config", required=True, help="router.json5 (Zenoh's format)")

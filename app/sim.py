@@ -56,7 +56,8 @@ class SimRobot:
 
 
 def launch(robot: str, endpoint: str, obj: str | None = None, seed: int = 0,
-           time_scale: float = 1.0, session: Any = None) -> SimRobot:
+           time_scale: float = 1.0, session: Any = None,
+           base_start: tuple[float, float, float] | None = None) -> SimRobot:
     """Start the simulated robot; the driver nodes connect to the daemon at `endpoint`;
     the world (when installed) serves its camera and sim/world keys on `session`."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering on the CPU
@@ -67,7 +68,7 @@ def launch(robot: str, endpoint: str, obj: str | None = None, seed: int = 0,
         world_launch = getattr(world_pkg, "launch", None)
     if world_launch is not None:
         try:
-            sim = _with_world(world_launch, robot, obj, seed, time_scale, session)
+            sim = _with_world(world_launch, robot, obj, seed, time_scale, session, base_start)
         except ValueError:
             raise
         except Exception as exc:  # noqa: BLE001 - the world's own failure, named in one line
@@ -84,14 +85,19 @@ def launch(robot: str, endpoint: str, obj: str | None = None, seed: int = 0,
 
 
 def _with_world(world_launch: Any, robot: str, obj: str | None, seed: int,
-                time_scale: float, session: Any) -> SimRobot:
+                time_scale: float, session: Any,
+                base_start: tuple[float, float, float] | None) -> SimRobot:
     """The world helper's one call (sim_stubs.world.launch(SimConfig(...)))."""
-    from sim_stubs.world import SimConfig
-    from sim_stubs.world.config import ARM_MOUNT
+    from dataclasses import replace
 
+    from sim_stubs.world import SimConfig
+    from sim_stubs.world.config import ARM_MOUNT, WorldConfig
+
+    world_cfg = WorldConfig() if base_start is None else replace(WorldConfig(),
+                                                                 base_start=base_start)
     world = world_launch(SimConfig(object=obj or "box", seed=seed, robot=robot,
                                    session=session, time_scale=time_scale,
-                                   katana_calibrated=True))
+                                   katana_calibrated=True, world=world_cfg))
     notes = ["simulated world running: table, object, wrist camera, physics"]
     base_port = getattr(world, "base_port", None)
     if not _have("hardware.base.node"):

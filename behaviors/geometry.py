@@ -17,10 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hardware.katana.kinematics import (
-    approach_plane_normal,
     forward,
     inverse,
-    inverse_batch,
     mount_pose,
 )
 from hardware.katana.model import ArmModel
@@ -86,50 +84,6 @@ class View:
     camera_in_map: F
 
 
-def _projected_tool(tool: F) -> F | None:
-    """The closest tool pose that satisfies the 5-DOF constraint (approach in the vertical
-    plane through the base axis and the tool point, base frame), keeping the position."""
-    n = approach_plane_normal(tool[:3, 3])
-    if not np.isfinite(n).all():
-        return None
-    z = tool[:3, 2] - (tool[:3, 2] @ n) * n
-    if np.linalg.norm(z) < 1e-6:
-        return None
-    z /= np.linalg.norm(z)
-    x = tool[:3, 0] - (tool[:3, 0] @ z) * z
-    if np.linalg.norm(x) < 1e-6:
-        return None
-    x /= np.linalg.norm(x)
-    out = np.eye(4)
-    out[:3, 0], out[:3, 1], out[:3, 2], out[:3, 3] = x, np.cross(z, x), z, tool[:3, 3]
-    return out
-
-
-def flyable_views(cameras_in_map: F, target: ArrayLike, arm_in_map: F, tool_from_camera: F,
-                  model: ArmModel, max_off_axis: float = math.radians(12.0)) -> list[View]:
-    """Of the wanted camera poses (N×4×4, map), those the arm can take: each tool pose is
-    projected onto the 5-DOF constraint and solved; a view is kept when the camera it
-    really gives (forward kinematics) still looks within `max_off_axis` rad of `target`."""
-    target = np.asarray(target, dtype=np.float64)
-    arm_from_map = np.linalg.inv(arm_in_map)
-    camera_from_tool = np.linalg.inv(tool_from_camera)
-    wanted = [_projected_tool(arm_from_map @ c @ camera_from_tool) for c in cameras_in_map]
-    idx = [i for i, t in enumerate(wanted) if t is not None]
-    if not idx:
-        return []
-    q, ok = inverse_batch(np.stack([wanted[i] for i in idx]), None, model)
-    views = []
-    for row, good in zip(q, ok, strict=True):
-        if not good:
-            continue
-        cam = arm_in_map @ forward(row, model) @ tool_from_camera
-        look = target - cam[:3, 3]
-        cos = float(look @ cam[:3, 2]) / max(float(np.linalg.norm(look)), 1e-9)
-        if math.acos(min(max(cos, -1.0), 1.0)) <= max_off_axis:
-            views.append(View(tuple(float(v) for v in row), cam))
-    return views
-
-
 def camera_pose(joints: ArrayLike, arm_in_map: F, tool_from_camera: F, model: ArmModel) -> F:
     """The camera in map for arm joints (rad): what the images are tagged with."""
     return arm_in_map @ forward(np.asarray(joints, dtype=np.float64), model) @ tool_from_camera
@@ -142,3 +96,66 @@ def same_grasp(a: F, b: F, distance: float = 0.01, angle: float = math.radians(1
     if np.linalg.norm(a[:3, 3] - b[:3, 3]) > distance:
         return False
     return float(a[:3, 2] @ b[:3, 2]) >= math.cos(angle)
+
+
+def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model: ArmModel,
+                   count: int, distance: tuple[float, float] = (0.12, 0.35),
+                   max_off_axis: float = math.radians(8.0), steps: int = 13,
+                   floor: float | None = None, clearance: float = 0.12) -> list[View]:
+    """Up to `count` camera views of `target` (map) that the arm really takes from where
+    it stands, spread over the directions it can see the target from.
+
+    The joint space is sampled on a grid (q1 within ±0.35 rad of the target's bearing,
+    q2…q4 over their ranges in `steps` steps, four wrist rolls); forward kinematics gives
+    each camera pose; those looking within `max_off_axis` rad of the target from a
+    distance in `distance` m, with the tool point at least `clearance` m from the target
+    and camera, tool point, elbow and wrist above `floor` z in map (if given; the arm in
+    the ROS convention: elevations q2 and q2 + q3), are candidates; then
+    farthest-point sampling on the viewing directions picks `count` of them, the first
+    the most frontal; they are returned in a chain of short joint moves (each the one
+    nearest the last, largest joint change), so the hand does not sweep across the scene."""
+    from hardware.katana.kinematics import forward_batch
+
+    target = np.asarray(target, dtype=np.float64)
+    local = np.linalg.inv(arm_in_map) @ np.append(target, 1.0)
+    bearing = math.atan2(local[1], local[0])
+    lo, hi = np.asarray(model.joint_lower), np.asarray(model.joint_upper)
+    axes = [np.linspace(bearing - 0.35, bearing + 0.35, 7)]
+    axes += [np.linspace(lo[j] + 1e-3, hi[j] - 1e-3, steps) for j in (1, 2, 3)]
+    axes.append(np.linspace(max(lo[4], -math.pi / 2), min(hi[4], math.pi) - 1e-3, 4))
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 5)
+    grid = grid[(grid[:, 0] >= lo[0]) & (grid[:, 0] <= hi[0])]
+    tools = arm_in_map @ forward_batch(grid, model)
+    cams = tools @ tool_from_camera
+    look = target - cams[:, :3, 3]
+    dist = np.linalg.norm(look, axis=1)
+    cos = np.einsum("ij,ij->i", look, cams[:, :3, 2]) / np.maximum(dist, 1e-9)
+    keep = (cos >= math.cos(max_off_axis)) & (dist >= distance[0]) & (dist <= distance[1])
+    keep &= np.linalg.norm(tools[:, :3, 3] - target, axis=1) >= clearance
+    if floor is not None:  # camera, tool point, elbow and wrist above the floor
+        l1, l2 = model.segment_lengths[:2]
+        shoulder = arm_in_map[2, 3]
+        elbow = shoulder + l1 * np.sin(grid[:, 1])
+        wrist = elbow + l2 * np.sin(grid[:, 1] + grid[:, 2])
+        keep &= (cams[:, 2, 3] > floor) & (tools[:, 2, 3] > floor) & (elbow > floor) & \
+            (wrist > floor)
+    if not keep.any():
+        return []
+    q, cams, dirs = grid[keep], cams[keep], -look[keep] / dist[keep, None]
+    front = np.array([-math.cos(bearing), -math.sin(bearing), 0.0])
+    front = (arm_in_map[:3, :3] @ front)
+    chosen = [int(np.argmax(dirs @ front))]
+    gap = np.linalg.norm(dirs - dirs[chosen[0]], axis=1)
+    while len(chosen) < min(count, len(q)):
+        i = int(np.argmax(gap))
+        if gap[i] < 1e-3:
+            break
+        chosen.append(i)
+        gap = np.minimum(gap, np.linalg.norm(dirs - dirs[i], axis=1))
+    order = [chosen.pop(0)]  # fly them in a chain of short joint moves
+    while chosen:
+        last = q[order[-1]]
+        nearest = min(chosen, key=lambda i: float(np.abs(q[i] - last).max()))
+        chosen.remove(nearest)
+        order.append(nearest)
+    return [View(tuple(float(v) for v in q[i]), cams[i]) for i in order]

@@ -3,7 +3,6 @@ Lengths m, angles rad, times s; poses 4×4."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,23 +35,28 @@ class PickSettings:
 
     base_from_plate: the arm's mounting plate in base_link. tool_from_camera: the camera
     in the tool frame (hand-eye calibration). home: arm joints at rest and while driving.
-    orbit_*: the first orbit (distance to the target, rings, views per ring; 0 = enough
-    for 20° spacing); each re-orbit multiplies the views by `more_views`. approach: the
+    each re-orbit multiplies the views by `more_views`. approach: the
     pre-grasp stand-off along the approach axis; lift: the lift height; empty_fraction:
     a closed gripper more closed than this (0 closed … 1 open) holds nothing. table: the
     support surface z in map (None: the lowest model point). standoff: how far from the
-    target the base stops (m, when a base is present). timeouts per stage (s)."""
+    target the base stops (m, when a base is present). orbit: from each stance (angles
+    about the target from the first, rad; base only) `orbit_views_per_stance` views at
+    `orbit_min_distance`…`orbit_distance` m from the target; the model must show sides
+    facing `model_min_sectors` of 8 directions (an orbit from one side sees about 3).
+    timeouts per stage (s)."""
 
     arm_model: ArmModel = field(default_factory=default_model)
     base_from_plate: np.ndarray = field(default_factory=_eye)
     tool_from_camera: np.ndarray = field(default_factory=_camera)
     home: tuple[float, ...] = HOME
     orbit_distance: float = 0.30
-    orbit_rings: int = 2
-    orbit_views: int = 0
+    orbit_min_distance: float = 0.12
+    orbit_views_per_stance: int = 8
+    orbit_stances: tuple[float, ...] = (0.0, 0.6, -0.6)
+    orbit_floor: float = 0.03  # m above the target that camera and tool point keep
     more_views: float = 1.5
     min_views: int = 8
-    max_off_axis: float = math.radians(12.0)
+    model_min_sectors: int = 3
     approach: float = 0.08
     lift: float = 0.10
     empty_fraction: float = 0.03

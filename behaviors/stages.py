@@ -82,17 +82,17 @@ class ModelSupplied(Stage):
 
 
 class Orbit(Stage):
-    """Flies the wrist camera around the target through the views the arm can reach and
-    takes one image per view, tagged with the camera pose from the joints reached. Each
-    new round (after a failed model) asks for `more_views` times as many views."""
+    """Flies the wrist camera around the target: from each stance (with a base: the
+    current one and others on a circle around the target, `orbit_stances` rad apart as
+    seen from it; without: where the arm stands) the views the arm really takes
+    (`geometry.views_in_reach`), one image each, tagged with the camera pose from the
+    joints reached. Each new round (after a failed model) asks for `more_views` times as
+    many views."""
 
     stage = "orbit"
     keys = {"target": R, "pose": R, "orbit_round": W, "images": W}
 
     def script(self) -> Script:
-        from perception.geometry import InputError
-        from perception.orbit import default_rings, orbit_poses
-
         s = self.settings
         if not self.port.has_camera():
             raise self.fail("camera_absent", "no wrist camera on this robot: cannot orbit "
@@ -100,35 +100,42 @@ class Orbit(Stage):
         rnd = int(self.get("orbit_round", 0))
         self.bb.set("orbit_round", rnd + 1)
         target = np.asarray(self.bb.get("target"), float)
-        arm_in_map = _arm_in_map(self)
-        base_views = s.orbit_views or 18
-        views_per_ring = int(math.ceil(base_views * s.more_views ** rnd))
-        try:
-            wanted = orbit_poses(target, default_rings(s.orbit_distance, s.orbit_rings,
-                                                       views_per_ring))
-        except InputError as exc:
-            raise self.fail("orbit_unreachable", f"orbit: {exc}") from None
-        views = geo.flyable_views(wanted, target, arm_in_map, s.tool_from_camera,
-                                  s.arm_model, s.max_off_axis)
-        if len(views) < s.min_views:
-            raise self.fail("orbit_unreachable", f"only {len(views)} of {len(wanted)} orbit "
-                            f"views are reachable from here (at least {s.min_views} needed)")
-        images = []
-        for i, view in enumerate(views):
-            self.say(f"round {rnd + 1}: view {i + 1}/{len(views)}", i / len(views))
-            out = yield self.port.arm_move(view.joints, s.move_timeout)
-            if not out.ok:
-                if out.code == "arm_refused":
-                    continue  # this view is lost; the others may still do
-                self.require(out, "arm_failed", f"orbit view {i + 1}")
-            reached = out.value if out.value is not None else view.joints
-            shot = yield self.port.capture(s.camera_timeout)
-            frame = self.require(shot, "camera_failed", f"image {i + 1}")
-            cam = geo.camera_pose(reached, arm_in_map, s.tool_from_camera, s.arm_model)
-            images.append((f"view_{rnd}_{i:03d}.png", frame, cam))
+        here = _pose(self)
+        stances = [here]
+        if self.port.has_base():
+            stances = [stance_around(target, here, s.standoff, a) for a in s.orbit_stances]
+        per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
+        images: list = []
+        for k, stance in enumerate(stances):
+            if self.port.has_base() and not _arrived(_pose(self), stance):
+                self.say(f"round {rnd + 1}: to stance {k + 1}/{len(stances)}",
+                         k / len(stances))
+                out = yield self.port.base_goto(stance, s.timeouts["drive"])
+                self.require(out, "drive_failed", f"orbit stance {k + 1}")
+            base = _pose(self)
+            arm_in_map = _arm_in_map(self, base)
+            views = geo.views_in_reach(target, arm_in_map, s.tool_from_camera, s.arm_model,
+                                       per_stance, (s.orbit_min_distance, s.orbit_distance),
+                                       floor=float(target[2]) + s.orbit_floor)
+            for i, view in enumerate(views):
+                self.say(f"round {rnd + 1}, stance {k + 1}/{len(stances)}: view {i + 1}/"
+                         f"{len(views)}", (k + i / max(len(views), 1)) / len(stances))
+                if i > 0:  # via home: straight joint moves from home stay clear of the scene
+                    yield from _move(self, s.home, "between orbit views")
+                out = yield self.port.arm_move(view.joints, s.move_timeout)
+                if not out.ok:
+                    if out.code in ("arm_refused", "out_of_range"):
+                        continue  # this view is lost; the others may still do
+                    self.require(out, "arm_failed", f"orbit view {i + 1}")
+                reached = out.value if out.value is not None else view.joints
+                shot = yield self.port.capture(s.camera_timeout)
+                frame = self.require(shot, "camera_failed", f"image {i + 1}")
+                cam = geo.camera_pose(reached, arm_in_map, s.tool_from_camera, s.arm_model)
+                images.append((f"view_{rnd}_{k}_{i:03d}.png", frame, cam))
         if len(images) < s.min_views:
-            raise self.fail("orbit_unreachable", f"only {len(images)} images taken "
-                            f"(at least {s.min_views} needed)")
+            raise self.fail("orbit_unreachable", f"only {len(images)} images taken from "
+                            f"{len(stances)} stance(s) (at least {s.min_views} needed)")
+        yield from _move(self, s.home, "fold after the orbit")
         self.bb.set("images", images)
         self.say(f"{len(images)} images", 1.0)
 
@@ -145,9 +152,20 @@ class BuildModel(Stage):
         frame0 = images[0][1]
         job = ProcessJob(build_cloud, [im[1].image for im in images], [im[0] for im in images],
                          frame0.intrinsics, np.stack([im[2] for im in images]),
-                         tuple(self.bb.get("target")), 0.12, name="model")
+                         tuple(self.bb.get("target")), 0.12, self.settings.model_min_sectors,
+                         name="model")
         out = yield job
         self.bb.set("cloud", self.require(out, "model_failed"))
+
+
+def stance_around(target: np.ndarray, base_pose: tuple[float, float, float],
+                  standoff: float, angle: float) -> tuple[float, float, float]:
+    """The stance `standoff` m from the target, facing it, turned by `angle` rad about
+    the target from the line to the base's current position (map)."""
+    x, y, _ = base_pose
+    bearing = math.atan2(y - target[1], x - target[0]) + angle
+    bx, by = target[0] + standoff * math.cos(bearing), target[1] + standoff * math.sin(bearing)
+    return (float(bx), float(by), math.atan2(target[1] - by, target[0] - bx))
 
 
 def stance_for(target: np.ndarray, base_pose: tuple[float, float, float],

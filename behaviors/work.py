@@ -31,12 +31,12 @@ class PlannedGrasp:
 
 def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
                 poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float,
-                say: Progress) -> tuple[np.ndarray, np.ndarray]:
+                min_sectors: int, say: Progress) -> tuple[np.ndarray, np.ndarray]:
     """Orbit images with their camera poses (map) and intrinsics
     (perception.geometry.CameraIntrinsics) → the object's oriented cloud (points, normals
     in map). Failed("model_failed", reason) when the images cannot give one."""
     from perception.cloud import Roi
-    from perception.pipeline import build_model
+    from perception.pipeline import PipelineOptions, build_model
     from perception.sfm import ReconstructionError
 
     steps = iter(np.linspace(0.05, 0.95, 12))
@@ -48,7 +48,7 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     try:
         result = build_model(list(images), list(names), intrinsics, np.asarray(poses),
                              Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
-                             progress=progress)
+                             PipelineOptions(min_sectors=min_sectors), progress=progress)
     except ReconstructionError as exc:
         raise Failed("model_failed", str(exc)) from None
     say(1.0, f"model of {len(result.cloud)} oriented points")
