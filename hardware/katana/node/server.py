@@ -80,9 +80,7 @@ class ArmNode:
             self._on_restored,
             config.lost_after,
         )
-        self.watchdog = arm_watchdog(
-            config.heartbeat_timeout, self._stop_arm, self._on_watchdog_stop
-        )
+        self.watchdog = arm_watchdog(config.heartbeat_timeout, self._on_commander_silent)
         self.executor = Executor(arm, lambda: self._abort_reason)
         self.ledger = RequestLedger(config.history)
         self._motion_pool = WorkerPool(1, 1, "katana-motion")
@@ -207,8 +205,14 @@ class ArmNode:
             {"id": None, "command": "device", "status": "restored", "code": None, "error": None}
         )
 
-    def _on_watchdog_stop(self, client: str, reason: str) -> None:
-        active = self.active
+    def _on_commander_silent(self, client: str, reason: str) -> None:
+        """The watchdog's action: stop the arm, then publish which command it ended."""
+        active = self.active  # before the stop ends it
+        try:
+            self._stop_arm(reason)
+        except KatanaError as e:
+            reason = f"{reason}; the stop failed: {type(e).__name__}: {e}"
+            log.error(reason)
         self._event(
             {
                 "id": active.id if active else None,
@@ -261,6 +265,15 @@ class ArmNode:
                 ),
             )
             return
+        try:
+            self._dispatch(name, req, rid, answer)
+        except Exception as e:  # noqa: BLE001 - answer, and free the id for a retry
+            log.exception("query %s %s failed", name, rid)
+            failed = Outcome("failed", "internal", f"internal error: {type(e).__name__}: {e}")
+            self._finish(answer, rid, name, failed, False)
+
+    def _dispatch(self, name: str, req: dict[str, Any], rid: str, answer: Answer) -> None:
+        """Validate a new request and queue it (or answer its rejection)."""
         try:
             cmd = parse(name, req, self.arm.model, require_client=self.watchdog.enabled)
         except (BadRequest, TargetOutOfRange) as e:

@@ -17,11 +17,9 @@ from hardware.nodekit.watchdog import CommandWatchdog
 log = logging.getLogger(__name__)
 
 
-def arm_watchdog(
-    timeout: float, stop: Callable[[str], object], on_stopped: Callable[[str, str], None]
-) -> CommandWatchdog:
-    """A CommandWatchdog that, when the commander falls silent, calls `stop(reason)` (stop
-    the arm) and then `on_stopped(client, reason)` (publish the event)."""
+def arm_watchdog(timeout: float, on_silent: Callable[[str, str], None]) -> CommandWatchdog:
+    """A CommandWatchdog that, when the commander falls silent, calls `on_silent(client,
+    reason)`: stop the arm and report it (`reason` is the one-line text for both)."""
 
     def silent(client: str, silent_for: float) -> None:
         reason = (
@@ -29,9 +27,6 @@ def arm_watchdog(
             f"(limit {timeout} s): arm stopped"
         )
         log.warning(reason)
-        try:
-            stop(reason)
-        finally:
-            on_stopped(client, reason)
+        on_silent(client, reason)
 
     return CommandWatchdog(timeout, silent)
