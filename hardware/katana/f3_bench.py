@@ -21,6 +21,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +42,13 @@ MODEL_COVARIANCE = np.eye(3) * 0.002**2
 """The model's position error in map (2 mm per axis)."""
 PRIOR_COVARIANCE = np.diag([0.05**2, 0.05**2, math.radians(5.0) ** 2])
 """The base's covariance on arrival in the re-correction benchmark (5 cm, 5°)."""
+
+
+def table_top():
+    """The scene's 0.8 m table in map (grasp.stance.TableTop)."""
+    from grasp.stance import TableTop
+
+    return TableTop((0.0, 0.0), (0.8, 0.8), 0.0, TABLE_HEIGHT)
 
 
 def predictor(p0: F = START_COVARIANCE):
@@ -181,7 +189,8 @@ def correction_trial(
     m = ekf_measurement(reg, eta_est, MODEL_COVARIANCE)
     ekf = BasePoseEKF(*fuse_base_pose(eta_est, PRIOR_COVARIANCE, m))
     corrected = Stance(ekf.mean, mount, ekf.covariance, MODEL_COVARIANCE)
-    check = recheck_grasp(grasp, corrected, KatanaReach.at_stance, planned_f3)
+    check = recheck_grasp(grasp, corrected, partial(KatanaReach.at_stance, table=table_top()),
+                          planned_f3)
     t2 = time.perf_counter()
     after = hand_error(grasp, ekf.mean, eta_true, mount)
     return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1)
@@ -196,7 +205,8 @@ def plan_at(model, stance: Stance):
     from grasp.planner import plan
     from hardware.katana.reach import KatanaReach
 
-    return plan(model, table=TABLE_HEIGHT, reach=KatanaReach.at_stance(stance))
+    return plan(model, table=TABLE_HEIGHT,
+                reach=KatanaReach.at_stance(stance, table=table_top()))
 
 
 def bench_correct(
@@ -274,33 +284,33 @@ def _summary(level: float, out: list[Trial]) -> dict:
 def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
                  start_sigma: tuple[float, float] = (0.01, math.radians(1.0))) -> dict:
     from grasp.planner import plan
-    from grasp.stance import TableTop, pool_from_grasps, prepare_stances
+    from grasp.stance import pool_from_grasps, prepare_stances
     from hardware.katana.reach import KatanaStanceReach
 
     _, model = _scene_objects(obj)
     t0 = time.perf_counter()
     pool = plan(model, table=TABLE_HEIGHT, top=200)
     t1 = time.perf_counter()
-    table = TableTop((0.0, 0.0), (0.8, 0.8), 0.0, TABLE_HEIGHT)
+    table = table_top()
     search = prepare_stances(
         *pool_from_grasps(pool.grasps),
         table,
         OBJECT_AT,
-        KatanaStanceReach(),
+        KatanaStanceReach(table=table),
         model_covariance=MODEL_COVARIANCE,
     )
     t2 = time.perf_counter()
     predict = predictor(np.diag([start_sigma[0] ** 2] * 2 + [start_sigma[1] ** 2]))
     rng = np.random.default_rng(seed)
     choices = []
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     for _ in range(starts):
         angle = rng.uniform(-math.pi, math.pi)
         r = rng.uniform(1.0, 3.0)
         start = np.array([r * math.cos(angle), r * math.sin(angle), rng.uniform(-math.pi, math.pi)])
         choice = search.choose(start, predict)
         choices.append({"start": start.tolist(), **choice.to_json()})
-    t4 = time.perf_counter()
+    t4, c4 = time.perf_counter(), time.process_time()
     return {
         "object": obj,
         "pool_grasps": len(pool.grasps),
@@ -308,7 +318,7 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
         "reachable_stop_poses": int(search.usable.any(axis=1).sum()),
         "pool_s": t1 - t0,
         "prepare_s": t2 - t1,
-        "choose_10_starts_s": t4 - t3,
+        "choose_10_starts_s": t4 - t3, "choose_10_starts_cpu_s": c4 - c3,
         "per_start_s": (t4 - t3) / starts,
         "found": sum(c["best"] is not None for c in choices),
         "choices": choices,
@@ -360,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{out['object']}: {out['pool_grasps']} pool grasps, {out['stop_poses']} stop "
                 f"poses ({out['reachable_stop_poses']} reachable); pool {out['pool_s']:.3f} s, "
                 f"prepare {out['prepare_s']:.3f} s, 10 starts {out['choose_10_starts_s']:.3f} s"
-                f" ({out['found']} found)"
+                f" wall / {out['choose_10_starts_cpu_s']:.3f} s CPU ({out['found']} found)"
             )
             for c in out["choices"]:
                 print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): "

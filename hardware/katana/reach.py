@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from grasp.reach import ApproachPlane
+from grasp.stance import TableTop
 from grasp.uncertainty import (
     Stance,
     planar_poses,
@@ -72,13 +73,14 @@ class F3Options:
     reaim_limit: float = math.radians(15.0)
     tilt_limit: float = math.radians(5.0)
     max_failed: float = 0.0
+    link_clearance: float = 0.02
 
     def __post_init__(self) -> None:
         for name in ("spread", "joint_scale"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"F3Options.{name} must be positive, got {v!r}")
-        for name in ("reaim_limit", "tilt_limit", "max_failed"):
+        for name in ("reaim_limit", "tilt_limit", "max_failed", "link_clearance"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"F3Options.{name} must be ≥ 0, got {v!r}")
@@ -131,6 +133,9 @@ class KatanaReach:
     q_current: F | None = None
     stance: Stance | None = None
     options: F3Options = field(default_factory=F3Options)
+    table: TableTop | None = None
+    """With a table (map), a solution whose links (upper arm, forearm, wrist to flange)
+    come within ``options.link_clearance`` of it does not count."""
 
     def __post_init__(self) -> None:
         t = np.asarray(self.cloud_from_base, dtype=np.float64)
@@ -149,11 +154,11 @@ class KatanaReach:
         model: ArmModel | None = None,
         options: F3Options | None = None,
         q_current: F | None = None,
+        table: TableTop | None = None,
     ) -> KatanaReach:
         """The term for the arm on a base stopped at ``stance.eta`` with its uncertainty."""
-        return cls(
-            stance.map_from_arm, model or default_model(), q_current, stance, options or F3Options()
-        )
+        return cls(stance.map_from_arm, model or default_model(), q_current, stance,
+                   options or F3Options(), table)
 
     @property
     def constraint(self) -> ApproachPlane:
@@ -170,7 +175,7 @@ class KatanaReach:
     def evaluate(self, poses: ArrayLike) -> F:
         """F3 (N,) for grasp poses (N, 4, 4) in C: 0/∞ on a fixed base, S_q/joint_scale
         (or ∞) with a stance."""
-        if self.stance is None:
+        if self.stance is None and self.table is None:
             _, ok = self.solve(poses)
             return np.where(ok, 0.0, np.inf)
         return self.detail(poses).f3
@@ -190,7 +195,44 @@ class KatanaReach:
             self.model,
             self.options,
             self.q_current,
+            self.table,
         )
+
+
+def link_points(q: ArrayLike, model: ArmModel, samples: int = 6) -> F:
+    """Points (…, 3·samples, 3) in the arm's base frame along the upper arm, the forearm
+    and the wrist-to-flange segment for joints q (…, 5); NaN joints give NaN points. The
+    hand beyond the flange is the planner's (grasp.collision)."""
+    qa = np.asarray(q, dtype=np.float64)
+    l1, l2, l3 = model.segment_lengths[:3]
+    q1, q2, q3, q4 = (qa[..., i] for i in range(4))
+    zero = np.zeros_like(q1)
+    u = np.stack([np.cos(q1), np.sin(q1), zero], -1)
+    up = np.stack([zero, zero, np.ones_like(q1)], -1)
+
+    def along(angle: F) -> F:
+        return np.cos(angle)[..., None] * u + np.sin(angle)[..., None] * up
+
+    elbow = l1 * along(q2)
+    wrist = elbow + l2 * along(q2 + q3)
+    flange = wrist + l3 * along(q2 + q3 - q4)
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    segments = [a[..., None, :] + t * (b - a)[..., None, :]
+                for a, b in ((np.zeros_like(elbow), elbow), (elbow, wrist), (wrist, flange))]
+    return np.concatenate(segments, axis=-2)
+
+
+def links_hit_table(q: ArrayLike, map_from_arm: ArrayLike, table: TableTop, clearance: float,
+                    model: ArmModel) -> NDArray[np.bool_]:
+    """Whether the arm's links at joints q (…, 5) come within ``clearance`` (m) of the
+    table (a slab from the floor to its top) with the arm's base at ``map_from_arm``
+    (…, 4, 4); False where q is NaN."""
+    pts = link_points(q, model)
+    m = np.asarray(map_from_arm, dtype=np.float64)
+    world = np.einsum("...ij,...pj->...pi", m[..., :3, :3], pts) + m[..., None, :3, 3]
+    near = table.distance(world[..., :2]) < clearance
+    low = world[..., 2] < table.height + clearance
+    return np.any(near & low, axis=-1)
 
 
 def joint_corrections(
@@ -201,6 +243,7 @@ def joint_corrections(
     model: ArmModel | None = None,
     options: F3Options | None = None,
     q_current: ArrayLike | None = None,
+    table: TableTop | None = None,
 ) -> F3Detail:
     """F3 = S_q(E_r) / joint_scale for M grasps, each with its own stop pose.
 
@@ -208,7 +251,8 @@ def joint_corrections(
     ``base_from_arm`` (4, 4) on the base; ``covariance`` (M, 6, 6) over (δx, δy, δθ, δox,
     δoy, δoz) (grasp.uncertainty.Stance.error_covariance). The nominal pose is solved
     exactly (nearest to ``q_current``); each sigma point's true pose is fitted to the
-    approach plane and solved on the nominal's branch (docs/f3.md).
+    approach plane and solved on the nominal's branch (docs/f3.md). With a ``table``
+    (map), solutions whose links come within ``options.link_clearance`` of it fail.
     """
     model = model or default_model()
     opt = options or F3Options()
@@ -221,6 +265,9 @@ def joint_corrections(
     q0, ok0 = (
         inverse_batch(nominal, q_current, model) if n else (np.zeros((0, 5)), np.zeros(0, bool))
     )
+    if table is not None and n:
+        ok0 &= ~links_hit_table(q0, map_from_arm, table, opt.link_clearance, model)
+        q0[~ok0] = np.nan
     f3 = np.where(ok0, 0.0, np.inf)
     zeros = np.zeros(n)
     idx = np.flatnonzero(ok0)
@@ -232,6 +279,10 @@ def joint_corrections(
     fit = to_approach_plane(true, opt.reaim_limit, opt.tilt_limit)
     q, ok = solve_near(fit.poses.reshape(-1, 4, 4), np.repeat(q0[idx], s, axis=0), model)
     ok = ok.reshape(len(idx), s) & fit.ok
+    if table is not None:
+        true_arm = planar_poses(eta[idx, None] + offsets[..., :3]) @ mount  # (k, s, 4, 4)
+        ok &= ~links_hit_table(q.reshape(len(idx), s, 5), true_arm, table, opt.link_clearance,
+                               model)
     dq = (q.reshape(len(idx), s, 5) - q0[idx, None]) * np.asarray(opt.joint_weights)
     sq = np.einsum("ksj,ksj->ks", dq, dq)
     failed = 1.0 - ok.mean(axis=1)
@@ -258,6 +309,7 @@ class KatanaStanceReach:
 
     model: ArmModel = field(default_factory=default_model)
     options: F3Options = field(default_factory=F3Options)
+    table: TableTop | None = None
 
     def evaluate_stances(self, stances: Sequence[Stance], poses: ArrayLike, usable: ArrayLike) -> F:
         """F3 (K, G) of the pool poses (K, G, 4, 4, map) at each of the K stances; ∞
@@ -273,5 +325,6 @@ class KatanaStanceReach:
         mount = stances[0].base_from_arm
         if any(not np.array_equal(st.base_from_arm, mount) for st in stances):
             raise ValueError("all stances must share one base_from_arm (the arm's mount)")
-        out[k, j] = joint_corrections(p[k, j], eta, mount, cov, self.model, self.options).f3
+        out[k, j] = joint_corrections(p[k, j], eta, mount, cov, self.model, self.options,
+                                      table=self.table).f3
         return out

@@ -186,3 +186,22 @@ def test_batch_of_stances_equals_one_at_a_time(mount):
     detail = joint_corrections(poses[0], np.tile(stances[0].eta, (4, 1)), mount,
                                np.tile(stances[0].error_covariance, (4, 1, 1)))
     np.testing.assert_allclose(detail.f3, batch[0], rtol=1e-12)
+
+
+def test_links_that_dip_into_the_table_do_not_count(home):
+    from grasp.stance import TableTop
+    from hardware.katana.reach import link_points
+
+    table = TableTop((0.0, 0.0), (0.8, 0.8), 0.0, 0.35)  # its top 0.10 m under the shoulder
+    dipping = _horizontal(0.0, math.radians(-60))  # forearm down past the edge, wrist at 0.33 m
+    clear = _horizontal(math.radians(60), math.radians(-30))
+    poses = _in_map(home, np.stack([dipping, clear]))
+    assert KatanaReach(home.map_from_arm).evaluate(poses).tolist() == [0.0, 0.0]
+    with_table = KatanaReach(home.map_from_arm, table=table).evaluate(poses)
+    assert with_table.tolist() == [math.inf, 0.0]
+    noisy = Stance(home.eta, home.base_from_arm, np.diag([1e-6, 1e-6, 1e-6]))
+    f3 = KatanaReach.at_stance(noisy, table=table).evaluate(poses)
+    assert f3[0] == math.inf and 0 < f3[1] < math.inf
+    pts = link_points(dipping, KatanaReach(home.map_from_arm).model)
+    assert pts.shape == (18, 3)
+    np.testing.assert_allclose(pts[0], 0.0)
