@@ -12,11 +12,12 @@ back into the arm emulator:
   block it where they are. The block follows the fingers if they close further, and is
   removed when the motor opens again or the fingers close on nothing. An empty grasp
   closes fully.
-- collisions: a robot part in the table or the object outside a grasp crashes the motor
-  that drives it there (``crash_motor``) once per contact episode (again only if the
-  contact gets deeper by ``RECRASH_DEPTH``); a contact the base's motion drives (or of the
-  base itself) is a bump: the base's wheels stall for ``STALL_TIME``, again only if the
-  contact gets deeper, so that the base can back off.
+- collisions: a robot part driven into the table or the object outside a grasp crashes
+  the motor that drives it there (``crash_motor``) once per contact episode (again only if
+  the contact gets ``RECRASH_DEPTH`` deeper); a contact the base's motion drives is a bump:
+  the base's wheels stall for ``STALL_TIME``, again only if it gets deeper, so that the
+  base can back off. A contact that nothing drives (the arm stopped against the table)
+  crashes nothing; an episode ends when no robot part touches anything.
 """
 
 from __future__ import annotations
@@ -173,12 +174,14 @@ class Coupling:
     # ---- collisions ------------------------------------------------------------------
 
     def _collision_feedback(self, report: StepReport) -> None:
-        arm_hits = [c for c in report.collisions if c.motor is not None]
-        self._base_feedback([c for c in report.collisions if c.motor is None], report.time)
-        if report.collisions:
-            self.stats.last_collisions = report.collisions
+        hits = report.collisions
+        if hits:
+            self.stats.last_collisions = hits
+        else:
+            self._crash_depth = self._bump_depth = None  # every contact episode is over
+        self._base_feedback([c for c in hits if c.driven and c.motor is None], report.time)
+        arm_hits = [c for c in hits if c.driven and c.motor is not None]
         if not arm_hits:
-            self._crash_depth = None
             return
         worst = max(arm_hits, key=lambda c: c.depth)
         if self._crash_depth is None or worst.depth > self._crash_depth + RECRASH_DEPTH:
@@ -187,18 +190,16 @@ class Coupling:
             self.stats.crashes += 1
             self._crash_depth = worst.depth
 
-
     def _base_feedback(self, hits: list[Collision], now: float) -> None:
         """A bump stalls the base for STALL_TIME; again only if the contact gets deeper."""
         if self.base is None:
             return
-        depth = max((c.depth for c in hits), default=None)
         if self._stall_until is not None and now >= self._stall_until:
             self._stall_until = None
             self.base.stall(False)
-        if depth is None:
-            self._bump_depth = None
-        elif self._bump_depth is None or depth > self._bump_depth + RECRASH_DEPTH:
+        depth = max((c.depth for c in hits), default=None)
+        if depth is not None and (self._bump_depth is None
+                                  or depth > self._bump_depth + RECRASH_DEPTH):
             self._bump_depth, self._stall_until = depth, now + STALL_TIME
             self.stats.bumps += 1
             self.base.stall(True)

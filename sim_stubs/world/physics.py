@@ -50,13 +50,17 @@ _ROBOT_ROLES = (_ARM, _BASE, _PAD1, _PAD2, _HAND)
 class Collision:
     """A robot part touching the table or the object outside a grasp: the robot geom and
     the other geom's names, depth (m, > 0 = penetration), normal force (N), the arm motor
-    (0-based, 5 = gripper) whose motion drives the part into it, or None for the base."""
+    (0-based, 5 = gripper) whose motion drives the part into it, or None when the base's
+    motion drives it; ``driven`` False when nothing moves the part into it (a resting
+    contact: ``motor`` is then the most distal arm motor moving the part, None for the
+    base's body)."""
 
     robot_geom: str
     other_geom: str
     depth: float
     force: float
     motor: int | None
+    driven: bool = True
 
 
 @dataclass(frozen=True)
@@ -177,6 +181,7 @@ class World:
         d = self.data
         d.qpos[self._arm_q], d.qvel[self._arm_v] = q, qdot
         d.qpos[self._base_q], d.qvel[self._base_v] = base, base_dot
+        self._qdot, self._bdot = np.asarray(qdot, float), np.asarray(base_dot, float)
 
     def advance(self, t_end: float, q: ArrayLike, base: ArrayLike, grip_target: float
                 ) -> StepReport:
@@ -316,27 +321,29 @@ class World:
             if depth < CRASH_DEPTH and force[0] < CRASH_FORCE:
                 continue
             towards = normal[i] if robot_is_1 else -normal[i]
-            motor = self._motor_for(int(rg), self.data.contact.pos[i], towards)
+            motor, driven = self._motor_for(int(rg), self.data.contact.pos[i], towards)
             out.append(Collision(self._geom_names[rg], self._geom_names[og], depth,
-                                 float(force[0]), motor))
+                                 float(force[0]), motor, driven))
         return out
 
     def _motor_for(self, geom: int, point: NDArray[np.float64], towards: NDArray[np.float64]
-                   ) -> int | None:
-        """The arm motor whose motion pushes ``geom`` at ``point`` along ``towards`` the
-        most; None when the base's motion pushes it most, or for a part of the base; the
-        most distal arm motor moving the part when nothing pushes."""
+                   ) -> tuple[int | None, bool]:
+        """Who drives ``geom`` at ``point`` along ``towards`` the most: (the arm motor, or
+        None for the base's motion, True); when nothing pushes it there, (the most distal
+        arm motor moving the part, or None for the base's body, False)."""
         body = int(self.model.geom_bodyid[geom])
         chain = self._motor_chain.get(body, [])
-        if not chain:
-            return None
         jacp = np.zeros((3, self.model.nv))
         mujoco.mj_jac(self.model, self.data, jacp, None, np.asarray(point, float), body)
         movers: list[tuple[int | None, int]] = [*chain, *((None, int(d)) for d in self._base_v)]
-        push = [(float(towards @ jacp[:, dof]) * float(self.data.qvel[dof]), k)
+        velocity = self.data.qvel.copy()  # the commanded motion, not the contact's reaction
+        velocity[self._arm_v], velocity[self._base_v] = self._qdot, self._bdot
+        push = [(float(towards @ jacp[:, dof]) * float(velocity[dof]), k)
                 for k, (_, dof) in enumerate(movers)]
         best, k = max(push)
-        return movers[k][0] if best > 1e-9 else chain[-1][0]
+        if best > 1e-9:
+            return movers[k][0], True
+        return (chain[-1][0] if chain else None), False
 
     # ---- state -----------------------------------------------------------------------
 

@@ -123,6 +123,9 @@ def test_the_base_bumping_into_the_table_stalls_and_can_back_off(rig):
         assert any(c.other_geom.startswith("table") for c in coupling.stats.last_collisions)
         bumped_at = base.true_pose()[0]
         assert 0.4 < bumped_at < 0.7  # the arm's column meets the table's edge at x = 0.7
+        for _ in range(100):  # 2 s against the edge: stall pulses, never an arm crash
+            coupling.sync()
+        assert coupling.stats.crashes == 0 and base.true_pose()[0] < bumped_at + 0.02
         base.set_velocity(-0.2, 0.0)
         run_until(coupling, lambda: base.true_pose()[0] < bumped_at - 0.05)
         assert not base.stalled()
