@@ -129,7 +129,11 @@ class SimRobot:
         stats = self.coupling.stats
         state["physics"] = {"crashes": stats.crashes, "gripper_blocks": stats.blocks,
                             "base_bumps": stats.bumps, "skipped": stats.skipped,
-                            "time_scale": self.time_scale, "error": self._physics_error()}
+                            "time_scale": self.time_scale, "error": self._physics_error(),
+                            "last_collisions": [
+                                {"robot": c.robot_geom, "other": c.other_geom, "depth": c.depth,
+                                 "motor": None if c.motor is None else c.motor + 1,
+                                 "driven": c.driven} for c in stats.last_collisions]}
         return state
 
     def picture(self, path: str | Path | None = None, eye: ArrayLike | None = None,
