@@ -422,6 +422,11 @@ class Daemon:
             a.tree.interrupt()  # every running stage cancels its pending work
         if state != "succeeded":
             self.io.stop_all()
+            crashed = (self.io.arm_state() or {}).get("crashed")
+            if crashed and not self.gate.engaged:  # unblock (no motion) for the next task
+                log.warning("arm motor(s) %s crashed: recovering them", crashed,
+                            extra={"task": a.task})
+                self.io.arm.send_async("recover", {})
         a.state, a.error = state, error
         a.message = message if state != "aborted" or not a.message else message
         if state == "succeeded":
