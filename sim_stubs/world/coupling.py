@@ -65,8 +65,8 @@ BUSY_LOW = 0.4
 class CouplingStats:
     """Counters: syncs, simulated seconds skipped when the machine was too slow, crashes
     and blocks sent to the arm emulator, bumps that stalled the base, whether the
-    emulators' clocks run slower than requested now, the last collisions, the gripper
-    encoder of the block in force (None: none)."""
+    emulators' clocks run slower than requested now, the gripper encoder of the block in
+    force (None: none), the last collisions seen, those that made the last crash or bump."""
 
     syncs: int = 0
     skipped: float = 0.0
@@ -76,6 +76,7 @@ class CouplingStats:
     throttled: bool = False
     last_block: int | None = None
     last_collisions: tuple[Collision, ...] = field(default_factory=tuple)
+    last_crash: tuple[Collision, ...] = field(default_factory=tuple)
 
 
 class Coupling:
@@ -188,6 +189,7 @@ class Coupling:
             assert worst.motor is not None
             self.katana.crash_motor(worst.motor)
             self.stats.crashes += 1
+            self.stats.last_crash = tuple(arm_hits)
             self._crash_depth = worst.depth
 
     def _base_feedback(self, hits: list[Collision], now: float) -> None:
@@ -202,6 +204,7 @@ class Coupling:
                                   or depth > self._bump_depth + RECRASH_DEPTH):
             self._bump_depth, self._stall_until = depth, now + STALL_TIME
             self.stats.bumps += 1
+            self.stats.last_crash = tuple(hits)
             self.base.stall(True)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import socket
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from .config import WorldConfig
 from .coupling import Coupling, CouplingThread
 from .emulators import BaseLike, KatanaLike, make_base, make_katana
 from .objects import OBJECT_NAMES
-from .physics import World
+from .physics import Collision, World
 from .render import RenderThread, encode_png, object_viewpoint, overview_viewpoint
 from .serve import WorldServer, check_robot_name
 
@@ -74,6 +75,12 @@ class SimConfig:
             raise ValueError(f"ports must be 'pty' or 'tcp', got {self.ports!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+
+def _collisions_json(collisions: Sequence[Collision]) -> list[dict[str, Any]]:
+    return [{"robot": c.robot_geom, "other": c.other_geom, "depth": c.depth,
+             "motor": None if c.motor is None else c.motor + 1, "driven": c.driven}
+            for c in collisions]
 
 
 def free_loopback_endpoint() -> str:
@@ -130,10 +137,8 @@ class SimRobot:
         state["physics"] = {"crashes": stats.crashes, "gripper_blocks": stats.blocks,
                             "base_bumps": stats.bumps, "skipped": stats.skipped,
                             "time_scale": self.time_scale, "error": self._physics_error(),
-                            "last_collisions": [
-                                {"robot": c.robot_geom, "other": c.other_geom, "depth": c.depth,
-                                 "motor": None if c.motor is None else c.motor + 1,
-                                 "driven": c.driven} for c in stats.last_collisions]}
+                            "last_collisions": _collisions_json(stats.last_collisions),
+                            "last_crash": _collisions_json(stats.last_crash)}
         return state
 
     def picture(self, path: str | Path | None = None, eye: ArrayLike | None = None,
