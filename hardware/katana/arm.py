@@ -512,7 +512,7 @@ class Katana:
                         unacked.add(sid)
                         continue
                     freeze = p.set_motor(sid, p.MOTOR_FREEZE, pos)
-                    ok = self._attempt(lambda r=freeze: self._exchange_ack(r, "stop"), rounds=1)
+                    ok = self._attempt(lambda r=freeze: self._acked(r, "stop"), rounds=1)
                     (unacked.discard if ok is not None else unacked.add)(sid)
                 still, enc, flags = self._still_motors()
                 pending -= still
@@ -616,6 +616,11 @@ class Katana:
                 if motion
                 else CommandRefused(f"the arm refused {what or 'the command'} (ok = 0)")
             )
+
+    def _acked(self, request: p.Request[p.Ack], what: str) -> bool:
+        """`_exchange_ack`, True once acknowledged (for `_attempt`, where None = failed)."""
+        self._exchange_ack(request, what)
+        return True
 
     def _refusal(self, what: str, detail: str, code: int | None = None) -> KatanaError:
         """Why a motion command was refused: a crash (flags, or firmware code −10), else

@@ -84,3 +84,73 @@ def test_a_stop_that_cannot_be_confirmed_names_every_motor(emulator, katana) -> 
         arm.stop(timeout=0.5)
     assert info.value.motors == (1, 2, 3, 4, 5, 6)
     assert "freeze not acknowledged" in str(info.value)
+
+
+class RunawayMotorArm:
+    """A scripted device on a real pty: six motors, of which `runaway` (1-based) keeps
+    moving (its encoder advances 50 ticks per read, its flag says 16) whatever it is
+    sent; the others hold still and acknowledge everything. Replies are framed with the
+    driver's codec (the codec itself is pinned in test_katana_protocol.py)."""
+
+    def __init__(self, runaway: int) -> None:
+        import os
+        import pty
+        import threading
+        import tty
+
+        from hardware.katana import protocol as p
+
+        self._os, self._p = os, p
+        self.master, self._slave = pty.openpty()
+        tty.setraw(self._slave)
+        self.path = os.ttyname(self._slave)
+        self.runaway = runaway
+        self.encoders = [1000, -1000, 2000, 3000, 4000, 5000]
+        self.freezes: list[int] = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        buf = b""
+        while True:
+            try:
+                buf += self._os.read(self.master, 256)
+            except OSError:
+                return
+            while len(buf) >= 3 and len(buf) >= 5 + buf[2]:
+                payload, buf = buf[3 : 3 + buf[2]], buf[5 + buf[2] :]
+                self._os.write(self.master, self._p.reply_frame(self._answer(payload)))
+
+    def _answer(self, q: bytes) -> bytes:
+        import struct
+
+        if q == b"N\x03\x00":
+            e = self.encoders[self.runaway - 1] + 50
+            self.encoders[self.runaway - 1] = (e + 30000) % 60000 - 30000  # stays 16-bit
+            return b"n" + struct.pack(">6h", *self.encoders)
+        if q == b"N\x01\x00":
+            flags = [16 if i + 1 == self.runaway else 8 for i in range(6)]
+            return b"n" + bytes(flags) + bytes(6)
+        if q[:1] == b"C":
+            self.freezes.append(q[1])
+            return b"c\x01" + q[1:2]
+        if q[:1] == b"D":
+            return b"d\x01\x08" + struct.pack(">hhb", self.encoders[q[1] - 1], 0, 0)
+        return b"z"
+
+    def close(self) -> None:
+        self._os.close(self.master)
+        self._os.close(self._slave)
+
+
+def test_stop_names_the_one_motor_it_could_not_confirm() -> None:
+    dev = RunawayMotorArm(runaway=3)
+    try:
+        with Katana.open(dev.path, timeout=0.2) as arm:
+            with pytest.raises(StopUnconfirmed) as info:
+                arm.stop(timeout=0.3)
+        assert info.value.motors == (3,), str(info.value)
+        assert "not still" in str(info.value)
+        assert set(dev.freezes) == {1, 2, 3, 4, 5, 6}  # every motor was sent its freeze
+        assert dev.freezes.count(3) > 1  # and the runaway one again, round after round
+    finally:
+        dev.close()
