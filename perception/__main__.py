@@ -1,8 +1,12 @@
 """``python -m perception model IMAGE_DIR --camera CAMERA.json [--poses POSES.json]
-[--roi X,Y,Z,R] --out CLOUD.ply`` (INTERFACES.md): a thin file-in, file-out wrapper.
+[--roi X,Y,Z,R] [--table Z | --table A,B,C,D] [-v] --out CLOUD.ply``: a thin file-in,
+file-out wrapper (the method: docs/perception.md).
 
 Exit 0 with the cloud written; 1 when the images cannot give a model (one line on stderr
-says which; no cloud written); 2 for bad arguments or unreadable inputs.
+says which: too few images, images do not overlap, too little texture, object not
+covered; no cloud written); 2 for bad arguments or unreadable inputs. ``--table`` is the
+support plane the arm knows (world frame, m): a height Z for a level table, or a plane
+a·x + b·y + c·z + d = 0. COLMAP's own log reaches stderr only with ``-v``.
 """
 
 from __future__ import annotations
@@ -16,13 +20,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from grasp.cliutil import OneLineParser, float_list
+from common.cli import OneLineParser, float_list
 from grasp.ply import write_ply
 from perception.cloud import Roi
 from perception.dense import METHODS, DenseOptions
 from perception.geometry import CameraIntrinsics, InputError, as_pose
 from perception.pipeline import PerceptionResult, PipelineOptions, build_model
-from perception.sfm import ReconstructionError
+from perception.sfm import ReconstructionError, SfmOptions
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -98,6 +102,17 @@ def _progress(start: float):  # noqa: ANN202 - a closure
     return say
 
 
+def _table_plane(text: str) -> tuple[float, float, float, float]:
+    """``--table``: Z (a level table top at height Z) or A,B,C,D (a plane with a normal)."""
+    count = len(text.split(","))
+    if count == 1:
+        return (0.0, 0.0, 1.0, -float_list(1, "--table")(text)[0])
+    a, b, c, d = float_list(4, "--table")(text)
+    if np.linalg.norm([a, b, c]) < 1e-9:
+        raise argparse.ArgumentTypeError(f"--table plane {text!r} has no normal (A,B,C = 0)")
+    return (a, b, c, d)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m perception", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -108,13 +123,18 @@ def main(argv: list[str] | None = None) -> int:
     model.add_argument("--roi", help="X,Y,Z,R: keep points within R (m) of (X,Y,Z)")
     model.add_argument("--out", type=Path, required=True, help="CLOUD.ply")
     model.add_argument("--dense", choices=METHODS, default=METHODS[0], help="dense method")
+    model.add_argument("--table", help="support plane known from the arm (world, m): Z of a "
+                       "level table top, or A,B,C,D of a·x + b·y + c·z + d = 0")
     model.add_argument("--debug-dir", type=Path, help="write the sparse model and a picture here")
+    model.add_argument("-v", "--verbose", action="store_true", help="let COLMAP's log through")
     args = parser.parse_args(argv)
     try:
-        roi = None
+        roi = table = None
         if args.roi is not None:  # parsed here, so that its error reads like the others
             x, y, z, r = float_list(4, "--roi")(args.roi)
             roi = Roi((x, y, z), r)
+        if args.table is not None:
+            table = _table_plane(args.table)
         images, names, intrinsics, poses = load_inputs(args.image_dir, args.camera, args.poses)
         if not args.out.parent.is_dir():
             raise InputError(f"output directory {args.out.parent} does not exist")
@@ -124,9 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     say = _progress(time.perf_counter())
     if poses is None:
         say("no poses given: the cloud is in the reconstruction's own frame and scale")
-    options = PipelineOptions(dense=DenseOptions(method=args.dense))
+    options = PipelineOptions(sfm=SfmOptions(verbose=args.verbose),
+                              dense=DenseOptions(method=args.dense))
     try:
-        result = build_model(images, names, intrinsics, poses, roi, options, say)
+        result = build_model(images, names, intrinsics, poses, roi, options, say, table)
     except ReconstructionError as exc:
         if sys.stderr.isatty():
             print(file=sys.stderr)
@@ -142,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     if sys.stderr.isatty():
         print(file=sys.stderr)
     print(f"{len(result.cloud)} oriented points in the {frame} written to {args.out} "
-          f"in {result.timing['total_s']:.1f} s", file=sys.stderr)
+          f"in {result.timing['total_s']:.1f} s; they cover about "
+          f"{100 * result.coverage:.0f} % of the object's outline in the views",
+          file=sys.stderr)
     return 0
 
 

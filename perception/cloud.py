@@ -1,10 +1,12 @@
 """Clean-up of a dense scene cloud into the planner's object model (Open3D).
 
 Conventions: world frame REP-103 (z up), metres; normals point out of the object. The
-region of interest is a ball of radius R (m) around the marked object position; the
-table is the dominant plane through the lower part of that ball.
-Steps: crop to the ball → find the table plane (RANSAC, refitted on its inliers) and keep
-what lies clearly above it (a margin of several σ of the table's spread) →
+region of interest is a ball of radius R (m) around the marked object position. The
+table is the support plane the arm knows when it is given (refined on the points near it,
+kept as given when they disagree), else the lowest dominant near-horizontal plane in the
+ball. See docs/perception.md.
+Steps: crop to the ball → the table plane (given, or RANSAC refitted on its inliers) and
+keep what lies clearly above it (a margin of several σ of the table's spread) →
 thin to a voxel grid (normals averaged) → drop statistical outliers → keep the cluster
 nearest the marked position (DBSCAN) → :class:`grasp.cloud.OrientedCloud`.
 """
@@ -16,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from grasp.cloud import MIN_POINTS, OrientedCloud
 from perception.geometry import InputError
@@ -45,7 +48,13 @@ class CleanupOptions:
     inliers of the table plane, as a fraction of the largest plane's), ``outlier_neighbours`` and
     ``outlier_std`` (statistical outlier removal; points with fewer than 6 neighbours
     within 3 voxels go too), ``cluster_eps`` (m, DBSCAN radius),
-    ``up`` (world up)."""
+    ``up`` (world up), ``prior_band`` (m, points this close to a given table plane refine
+    it), ``prior_tilt`` (rad, largest turn of the refined plane from the given one),
+    ``skirt_height`` (m), ``skirt_up`` and ``skirt_reach`` (m): points lower than that
+    above the table whose normals point up by more than ``skirt_up`` (cosine) and that
+    have a wall of the object rising within ``skirt_reach`` beside them are table, not
+    object (the sliver stereo leaves where a face meets the table; an object's own surface
+    that low faces sideways or down, or lies inside it, like a bowl's bottom)."""
 
     voxel: float = 0.0015
     table_distance: float = 0.0015
@@ -57,6 +66,11 @@ class CleanupOptions:
     outlier_std: float = 2.5
     cluster_eps: float = 0.006
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    prior_band: float = 0.004
+    prior_tilt: float = np.radians(3.0)
+    skirt_height: float = 0.005
+    skirt_up: float = 0.5
+    skirt_reach: float = 0.004
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,6 +189,33 @@ def fit_table(points: NDArray[np.float64], normals: NDArray[np.float64],
     return Table((a, b, c, d), best[2])
 
 
+def refine_table(points: NDArray[np.float64], normals: NDArray[np.float64],
+                 prior: tuple[float, float, float, float],
+                 options: CleanupOptions = CleanupOptions()) -> Table:
+    """The given support plane (a, b, c, d; normal up) refined on the up-facing points
+    within ``options.prior_band`` of it; the given plane itself (with σ from those points)
+    when there are too few of them or the refit turns or moves too far."""
+    up = np.asarray(options.up, dtype=np.float64)
+    plane = np.asarray(prior, dtype=np.float64)
+    norm = np.linalg.norm(plane[:3])
+    if not np.isfinite(plane).all() or norm < 1e-9:
+        raise InputError(f"table plane must be four finite numbers with a normal, got {prior}")
+    plane = plane / norm
+    plane = plane if plane[:3] @ up > 0 else -plane
+    residual = points @ plane[:3] + plane[3]
+    near = (np.abs(residual) < options.prior_band) & (
+        normals @ plane[:3] >= np.cos(options.max_table_tilt))
+    if near.sum() < 50:
+        return Table(tuple(float(v) for v in plane), options.table_distance / 3)
+    refined, sigma, inliers = _refine_plane(points[near], plane, up, options.table_distance)
+    turned = np.arccos(np.clip(refined[:3] @ plane[:3], -1, 1)) > options.prior_tilt
+    moved = abs(refined[3] - plane[3]) > options.prior_band
+    if inliers.sum() < 50 or turned or moved:
+        spread = 1.4826 * float(np.median(np.abs(residual[near])))
+        return Table(tuple(float(v) for v in plane), spread)
+    return Table(tuple(float(v) for v in refined), sigma)
+
+
 def find_table(points: NDArray[np.float64], normals: NDArray[np.float64],
                options: CleanupOptions = CleanupOptions(), seed: int = 0
                ) -> tuple[float, float, float, float] | None:
@@ -183,11 +224,28 @@ def find_table(points: NDArray[np.float64], normals: NDArray[np.float64],
     return None if table is None else table.plane
 
 
+def _skirt(points: NDArray[np.float64], normals: NDArray[np.float64],
+           height: NDArray[np.float64], up: NDArray[np.float64], options: CleanupOptions
+           ) -> NDArray[np.bool_]:
+    """The table's sliver beside the object's walls (see :class:`CleanupOptions`)."""
+    low = (height < options.skirt_height) & (normals @ up > options.skirt_up)
+    wall = height >= options.skirt_height
+    if not low.any() or not wall.any():
+        return np.zeros(len(points), bool)
+    flat = points - np.outer(height, up)  # feet on the table plane
+    near = cKDTree(flat[wall]).query(flat[low], distance_upper_bound=options.skirt_reach)[0]
+    skirt = np.zeros(len(points), bool)
+    skirt[np.nonzero(low)[0]] = np.isfinite(near)
+    return skirt
+
+
 def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
-                options: CleanupOptions = CleanupOptions()) -> CleanupResult:
+                options: CleanupOptions = CleanupOptions(),
+                table: tuple[float, float, float, float] | None = None) -> CleanupResult:
     """The object's oriented cloud from a dense scene cloud (N×3 points, N×3 normals).
 
     Without ``roi`` the whole cloud is used and the object is the largest cluster.
+    ``table``: the support plane known from the arm (a, b, c, d, world frame), if any.
     Raises :class:`CleanupError` when nothing of an object is left.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -201,11 +259,13 @@ def clean_cloud(points: ArrayLike, normals: ArrayLike, roi: Roi | None = None,
     counts["roi"] = len(pts)
     if len(pts) < MIN_POINTS:
         raise CleanupError(f"only {len(pts)} points inside the region of interest")
-    table = fit_table(pts, nrm, options)
+    table = (fit_table(pts, nrm, options) if table is None
+             else refine_table(pts, nrm, table, options))
     if table is not None:
         height = pts @ np.asarray(table.plane[:3]) + table.plane[3]
         above = height > max(options.table_margin, options.table_sigmas * table.sigma)
-        pts, nrm = pts[above], nrm[above]
+        skirt = _skirt(pts, nrm, height, np.asarray(table.plane[:3]), options)
+        pts, nrm = pts[above & ~skirt], nrm[above & ~skirt]
     counts["above_table"] = len(pts)
     if len(pts) < MIN_POINTS:
         raise CleanupError("nothing is left above the table")

@@ -15,13 +15,19 @@ Two methods:
     a kept patch becomes a 3D point (its ray cut with the plane) carrying the patch normal.
 ``sgbm``
     Rectified stereo of the same pairs with OpenCV's StereoSGBM; normals from the
-    gradient of the point map, turned towards the camera.
+    gradient of the point map, turned towards the camera. Each pair also leaves a depth map
+    of its reference view (every valid pixel, at ``depth_scale`` of the image size), which
+    :mod:`perception.fusion` uses to check the points of the other views against.
+
+Pairs run on ``DenseOptions.workers`` threads (OpenCV releases the GIL); the output is in
+pair order whatever the threads do. See docs/perception.md.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -37,6 +43,8 @@ rendered objects both are well under 1 mm median error, SGBM covers 98–100 % o
 surface where the paper's patches cover 85–98 % (they stop short of edges and rims)."""
 
 Progress = Callable[[str], None]
+Focus = tuple[NDArray[np.float64], float]
+"""Where the object is: a ball (centre (3,) m, radius m) in the world frame."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +55,9 @@ class DenseOptions:
     fraction of its distance from the camera: scale-free, 0.04 is 12 mm at 0.3 m),
     ``max_slant`` (rad,
     largest angle between a patch normal and the line of sight), ``min_ncc`` (photometric
-    agreement of a patch), ``sgbm_disparities`` (search range, multiple of 16)."""
+    agreement of a patch), ``workers`` (threads over pairs), ``depth_scale`` (size of the
+    depth maps kept for fusion, as a fraction of the image's); StereoSGBM's ``block`` (px),
+    ``uniqueness`` (%) and ``smoothness`` (its P2 per block pixel; P1 is 8)."""
 
     method: str = "sgbm"
     neighbours: int = 2
@@ -56,6 +66,11 @@ class DenseOptions:
     max_edge: float = 0.04
     max_slant: float = np.radians(80.0)
     min_ncc: float = 0.7
+    workers: int = 2
+    depth_scale: float = 0.5
+    block: int = 5
+    uniqueness: int = 10
+    smoothness: int = 32
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -64,11 +79,14 @@ class DenseOptions:
 
 @dataclass(frozen=True, eq=False)
 class DensePoints:
-    """Oriented points (N×3 m, N×3 unit normals, world frame) with the view each came from."""
+    """Oriented points (N×3 m, N×3 unit normals, world frame) with the view each came from,
+    and ``depths``: view index → depth map of that view (m along its optical axis, ``inf``
+    where nothing was matched; size ``DenseOptions.depth_scale`` × the image's)."""
 
     points: NDArray[np.float64]
     normals: NDArray[np.float64]
     view: NDArray[np.int64]
+    depths: dict[int, NDArray[np.float32]] = field(default_factory=dict)
 
 
 def view_pairs(model: SparseModel, neighbours: int, min_angle: float) -> list[tuple[int, int]]:
@@ -185,8 +203,11 @@ def _ncc_by_label(x: NDArray[np.float32], y: NDArray[np.float32], label: NDArray
 
 
 def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: int, other: int,
-                options: DenseOptions) -> DensePoints | None:
-    """Rectified StereoSGBM for one pair; points of the ``ref`` image with gradient normals."""
+                options: DenseOptions, focus: Focus | None = None) -> DensePoints | None:
+    """Rectified StereoSGBM for one pair; points of the ``ref`` image with gradient normals.
+
+    ``focus`` (centre (3,), radius, m): only the part of the rectified pair where the
+    sparse points inside that ball project is matched, over their disparity range."""
     k = model.intrinsics.matrix
     size = (model.intrinsics.width, model.intrinsics.height)
     b_from_a = invert_pose(model.poses[other]) @ model.poses[ref]
@@ -196,37 +217,58 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
                                                 flags=cv2.CALIB_ZERO_DISPARITY)
     if abs(p2[0, 3]) < 1e-12 or abs(p2[1, 3]) > 1e-6 * abs(p2[0, 3]) + 1e-9:
         return None  # vertical rectification: skip, another pair covers it
-    maps_a = cv2.initUndistortRectifyMap(k, zeros, r1, p1, size, cv2.CV_32FC1)
-    maps_b = cv2.initUndistortRectifyMap(k, zeros, r2, p2, size, cv2.CV_32FC1)
-    left = cv2.remap(_gray(images[ref]).astype(np.uint8), *maps_a, cv2.INTER_LINEAR)
-    right = cv2.remap(_gray(images[other]).astype(np.uint8), *maps_b, cv2.INTER_LINEAR)
     if p2[0, 3] > 0:  # the partner is on the left after rectification: swap the roles
-        return sgbm_points(model, images, other, ref, options) if ref < other else None
+        return sgbm_points(model, images, other, ref, options, focus) if ref < other else None
     common = np.intersect1d(model.observations[ref][0], model.observations[other][0])
+    if focus is not None:
+        near = np.linalg.norm(model.points[common] - focus[0], axis=1) <= focus[1]
+        common = common[near]
     if len(common) < 10:
         return None
     cam_a = model.points[common] @ invert_pose(model.poses[ref])[:3, :3].T \
         + invert_pose(model.poses[ref])[:3, 3]
     rect_a = cam_a @ r1.T
     rect_b = cam_a @ b_from_a[:3, :3].T @ r2.T + (r2 @ b_from_a[:3, 3])
-    expected = (p1[0, 0] * rect_a[:, 0] / rect_a[:, 2] + p1[0, 2]
-                - (p2[0, 0] * rect_b[:, 0] / rect_b[:, 2] + p2[0, 2]))
+    x_a = p1[0, 0] * rect_a[:, 0] / rect_a[:, 2] + p1[0, 2]
+    y_a = p1[1, 1] * rect_a[:, 1] / rect_a[:, 2] + p1[1, 2]
+    expected = x_a - (p2[0, 0] * rect_b[:, 0] / rect_b[:, 2] + p2[0, 2])
     low, high = np.percentile(expected, [2, 98])
     min_disp = int(np.floor(low / 16.0) * 16) - 16
     num_disp = int(np.ceil((high - min_disp + 16) / 16.0) * 16)
-    block = 5
-    room = size[0] - block - min_disp  # SGBM needs the search range inside the image
+    block = options.block
+    # the window of the left image to match (all of it without a focus) and the shift of
+    # the right image's window, so that the search starts at disparity 0 inside the crop
+    x0, x1, y0, y1 = 0, size[0], 0, size[1]
+    if focus is not None:
+        margin = 24
+        x0 = int(np.clip(np.percentile(x_a, 1) - margin, 0, size[0]))
+        x1 = int(np.clip(np.percentile(x_a, 99) + margin, 0, size[0]))
+        y0 = int(np.clip(np.percentile(y_a, 1) - margin, 0, size[1]))
+        y1 = int(np.clip(np.percentile(y_a, 99) + margin, 0, size[1]))
+    shift = int(np.clip(min_disp, x1 - size[0], x0))
+    room = (x1 - x0) - block - (min_disp - shift)  # SGBM needs the search range inside
     num_disp = min(num_disp, int(np.floor(room / 16.0) * 16))
-    if num_disp < 16:
+    if num_disp < 16 or y1 - y0 < 2 * block:
         return None
-    matcher = cv2.StereoSGBM_create(minDisparity=min_disp, numDisparities=num_disp,
-                                    blockSize=block, P1=8 * block * block, P2=32 * block * block,
-                                    uniquenessRatio=10, speckleWindowSize=100, speckleRange=2,
+    maps_a = cv2.initUndistortRectifyMap(k, zeros, r1, p1, size, cv2.CV_32FC1)
+    maps_b = cv2.initUndistortRectifyMap(k, zeros, r2, p2, size, cv2.CV_32FC1)
+    maps_a = tuple(m[y0:y1, x0:x1] for m in maps_a)
+    maps_b = tuple(m[y0:y1, x0 - shift:x1 - shift] for m in maps_b)
+    left = cv2.remap(_gray(images[ref]).astype(np.uint8), *maps_a, cv2.INTER_LINEAR)
+    right = cv2.remap(_gray(images[other]).astype(np.uint8), *maps_b, cv2.INTER_LINEAR)
+    matcher = cv2.StereoSGBM_create(minDisparity=min_disp - shift, numDisparities=num_disp,
+                                    blockSize=block, P1=8 * block * block,
+                                    P2=options.smoothness * block * block,
+                                    uniquenessRatio=options.uniqueness, speckleWindowSize=100,
+                                    speckleRange=2,
                                     disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
-    disparity = matcher.compute(left, right).astype(np.float32) / 16.0
+    disparity = np.full((size[1], size[0]), min_disp - 1.0, np.float32)
+    disparity[y0:y1, x0:x1] = matcher.compute(left, right).astype(np.float32) / 16.0 + shift
     cloud = cv2.reprojectImageTo3D(disparity, q)
     valid = disparity > min_disp
     valid &= np.isfinite(cloud).all(2)
+    depth = _depth_map(cloud[valid].astype(np.float64) @ r1, model.intrinsics.matrix,
+                       model.intrinsics.width, model.intrinsics.height, options.depth_scale)
     weight = cv2.blur(valid.astype(np.float32), (7, 7))
     smooth = cv2.blur(np.where(valid[..., None], cloud, 0).astype(np.float32), (7, 7))
     smooth /= np.maximum(weight, 1e-6)[..., None]
@@ -252,25 +294,49 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
     nrm[flip] *= -1
     slant = np.einsum("ij,ij->i", nrm, to_cam) / np.linalg.norm(to_cam, axis=1)
     keep = slant >= np.cos(options.max_slant)
-    return DensePoints(pts[keep], nrm[keep], np.full(int(keep.sum()), ref, np.int64))
+    return DensePoints(pts[keep], nrm[keep], np.full(int(keep.sum()), ref, np.int64),
+                       {ref: depth})
+
+
+def _depth_map(points_cam: NDArray[np.float64], k: NDArray[np.float64], width: int,
+               height: int, scale: float) -> NDArray[np.float32]:
+    """Nearest depth (m) per cell of a ``scale``-sized image of camera-frame points."""
+    w, h = max(1, round(width * scale)), max(1, round(height * scale))
+    depth = np.full(h * w, np.inf, np.float32)
+    z = points_cam[:, 2]
+    front = z > 1e-6
+    u = ((k[0, 0] * points_cam[front, 0] / z[front] + k[0, 2] + 0.5) * scale).astype(np.int64)
+    v = ((k[1, 1] * points_cam[front, 1] / z[front] + k[1, 2] + 0.5) * scale).astype(np.int64)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    np.minimum.at(depth, v[inside] * w + u[inside], z[front][inside].astype(np.float32))
+    return depth.reshape(h, w)
 
 
 def densify(model: SparseModel, images: Sequence[NDArray[np.uint8]],
-            options: DenseOptions = DenseOptions(), progress: Progress | None = None
-            ) -> DensePoints:
-    """Dense oriented points of the whole scene (object and table) seen by ``model``'s
-    registered views; empty arrays when nothing could be reconstructed."""
+            options: DenseOptions = DenseOptions(), progress: Progress | None = None,
+            focus: Focus | None = None) -> DensePoints:
+    """Dense oriented points of the scene seen by ``model``'s registered views (with
+    ``focus``, of the part of the images where that ball is; the ``sgbm`` method only);
+    empty arrays when nothing could be reconstructed."""
     one = patch_points if options.method == "patches" else sgbm_points
     pairs = view_pairs(model, options.neighbours, options.min_baseline_angle)
     parts = []
-    for count, (ref, other) in enumerate(pairs, 1):
-        part = one(model, images, ref, other, options)
-        if part is not None:
-            parts.append(part)
-        if progress is not None:
-            progress(f"dense {count}/{len(pairs)}")
+    with ThreadPoolExecutor(max(1, options.workers)) as pool:
+        extra = (focus,) if options.method == "sgbm" else ()
+        running = [pool.submit(one, model, images, ref, other, options, *extra)
+                   for ref, other in pairs]
+        for count, future in enumerate(running, 1):
+            part = future.result()
+            if part is not None:
+                parts.append(part)
+            if progress is not None:
+                progress(f"dense {count}/{len(pairs)}")
     if not parts:
         return DensePoints(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
+    depths: dict[int, NDArray[np.float32]] = {}
+    for part in parts:
+        for view, depth in part.depths.items():
+            depths[view] = depth if view not in depths else np.minimum(depths[view], depth)
     return DensePoints(np.concatenate([p.points for p in parts]),
                        np.concatenate([p.normals for p in parts]),
-                       np.concatenate([p.view for p in parts]))
+                       np.concatenate([p.view for p in parts]), depths)

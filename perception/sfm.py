@@ -17,13 +17,16 @@ Two modes:
   scaled and placed by them, otherwise it stays in COLMAP's own frame and scale.
 
 pycolmap needs files (a database and an image folder): they live in a temporary
-directory that :func:`reconstruct` creates and always removes.
+directory that :func:`reconstruct` creates and always removes. COLMAP's own log stays off
+stderr unless ``SfmOptions.verbose`` (:mod:`perception.quiet`). The method and the
+choices beyond the seed paper are written up in docs/perception.md.
 """
 
 from __future__ import annotations
 
 import logging
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +37,7 @@ import pycolmap
 from numpy.typing import NDArray
 
 from perception.geometry import CameraIntrinsics, InputError, invert_pose
+from perception.quiet import native_quiet
 
 MIN_IMAGES = 3
 """Fewest images that can give a model."""
@@ -43,7 +47,8 @@ Progress = Callable[[str], None]
 
 class ReconstructionError(RuntimeError):
     """The images cannot give a model. ``reason`` is one of ``too-few-images``,
-    ``no-overlap``, ``textureless``, ``not-covered``; the message says it for a person."""
+    ``no-overlap`` ("images do not overlap"), ``textureless`` ("too little texture"),
+    ``not-covered`` ("object not covered"); the message says it for a person."""
 
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
@@ -52,23 +57,30 @@ class ReconstructionError(RuntimeError):
 
 @dataclass(frozen=True)
 class SfmOptions:
-    """Settings: ``max_features`` per image, ``min_keypoints`` (median per image below which
-    the scene counts as textureless), ``min_inliers`` for a matched pair, ``pair_angle`` (rad,
-    largest angle between viewing directions of pairs matched in known-pose mode),
+    """Settings: ``max_features`` per image, ``first_octave`` of the SIFT pyramid (COLMAP's
+    default −1 doubles the image first: 4× the work for features this pipeline does not
+    need), ``min_keypoints`` (median per image below which the scene has too little
+    texture), ``min_inliers`` for a matched pair, ``pair_angle`` (rad, largest angle between
+    viewing directions of pairs matched in known-pose mode: the orbit's neighbours),
     ``refine_poses`` (bundle adjustment in known-pose mode), ``use_known_poses`` (False:
     map incrementally even when poses are given, and use them only for scale and place),
-    ``threads`` (1: the same images give the same model; with more, pycolmap's features,
-    matches and bundle adjustment depend on thread scheduling, and so does the model),
-    ``seed`` (of COLMAP's random choices)."""
+    ``threads`` for feature extraction and matching (each image and each pair is computed
+    on its own, so the result does not depend on it), ``ba_threads`` for bundle adjustment
+    and mapping (1: the same images give the same model; with more, Ceres' sums depend on
+    thread scheduling), ``seed`` (of COLMAP's random choices), ``verbose`` (let COLMAP's
+    log through to stderr)."""
 
     max_features: int = 4096
-    min_keypoints: int = 80
+    first_octave: int = 0
+    min_keypoints: int = 30
     min_inliers: int = 30
-    pair_angle: float = np.radians(50.0)
+    pair_angle: float = np.radians(25.0)
     refine_poses: bool = True
     use_known_poses: bool = True
-    threads: int = 1
+    threads: int = 2
+    ba_threads: int = 1
     seed: int = 0
+    verbose: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,7 +92,9 @@ class SparseModel:
     ``point_errors`` (M,) mean reprojection error (px), ``observations[i]``: for image i a
     pair (point indices (K,), pixel coordinates (K,2) OpenCV), ``metric``: whether the frame
     is the given one (metres, the arm's world) or COLMAP's own. ``colmap`` is the
-    pycolmap reconstruction, kept for writing debug output.
+    pycolmap reconstruction, kept for writing debug output. ``timing``: wall time (s) of
+    each stage (``features_s``, ``matching_s``, ``triangulation_s``, ``bundle_adjustment_s``
+    or ``mapping_s``). ``keypoints``: (N,) features found per image.
     """
 
     names: tuple[str, ...]
@@ -92,6 +106,8 @@ class SparseModel:
     observations: tuple[tuple[NDArray[np.int64], NDArray[np.float64]], ...]
     metric: bool
     colmap: pycolmap.Reconstruction = field(repr=False)
+    timing: dict[str, float] = field(default_factory=dict)
+    keypoints: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def write_colmap(self, directory: str | Path) -> None:
         """The sparse model in COLMAP's binary format (cameras.bin, images.bin, …)."""
@@ -149,7 +165,7 @@ def _mapper_options(options: SfmOptions) -> pycolmap.IncrementalPipelineOptions:
     mapping.ba_refine_focal_length = False
     mapping.ba_refine_principal_point = False
     mapping.ba_refine_extra_params = False
-    mapping.num_threads = options.threads
+    mapping.num_threads = options.ba_threads
     mapping.min_num_matches = options.min_inliers
     mapping.multiple_models = False
     mapping.extract_colors = False
@@ -188,15 +204,23 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         poses = np.asarray(poses, dtype=np.float64)
         if poses.shape != (n, 4, 4):
             raise InputError(f"poses must be ({n},4,4), got {poses.shape}")
-    logging.getLogger("pycolmap").setLevel(logging.WARNING)
-    pycolmap.logging.minloglevel = 2  # COLMAP's own log: errors only (progress is ours)
-    with tempfile.TemporaryDirectory(prefix="perception-sfm-") as tmp:
+    logging.getLogger("pycolmap").setLevel(logging.DEBUG if options.verbose else logging.WARNING)
+    timing: dict[str, float] = {}
+    clock = [time.perf_counter()]
+
+    def lap(stage: str) -> None:
+        now = time.perf_counter()
+        timing[stage] = timing.get(stage, 0.0) + now - clock[0]
+        clock[0] = now
+
+    quiet = native_quiet(options.verbose)
+    with tempfile.TemporaryDirectory(prefix="perception-sfm-") as tmp, quiet:
         root = Path(tmp)
         image_dir = root / "images"
         image_dir.mkdir()
         files = [f"{i:04d}.png" for i in range(n)]
         for file, image in zip(files, images, strict=True):
-            cv2.imwrite(str(image_dir / file), image[..., ::-1])
+            cv2.imwrite(str(image_dir / file), image[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
         database = root / "database.db"
         say("features")
         reader = pycolmap.ImageReaderOptions()
@@ -205,6 +229,7 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = options.threads
         extraction.sift.max_num_features = options.max_features
+        extraction.sift.first_octave = options.first_octave
         pycolmap.extract_features(database, image_dir, image_names=files,
                                   camera_mode=pycolmap.CameraMode.SINGLE,
                                   reader_options=reader, extraction_options=extraction,
@@ -215,10 +240,12 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
             keypoints = np.array([db.num_keypoints_for_image(i) for i in ids])
         finally:
             db.close()
+        keypoints = keypoints[np.argsort(list(ids.values()))]
+        lap("features_s")
         if np.median(keypoints) < options.min_keypoints:
             raise ReconstructionError(
-                "textureless", f"textureless: only {int(np.median(keypoints))} features per "
-                f"image (median; at least {options.min_keypoints} needed)")
+                "textureless", f"too little texture: only {int(np.median(keypoints))} "
+                f"features per image (median; at least {options.min_keypoints} needed)")
         say("matching")
         matching = pycolmap.FeatureMatchingOptions()
         matching.num_threads = options.threads
@@ -249,7 +276,13 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
                     edges.append((ids[a], ids[b]))
         finally:
             db.close()
+        lap("matching_s")
         groups = _components(n, edges)
+        few = np.median(keypoints) < 4 * options.min_keypoints
+        if not edges and few:
+            raise ReconstructionError(
+                "textureless", f"too little texture: only {int(np.median(keypoints))} "
+                f"features per image (median), and no pair of images shares enough of them")
         if not edges:
             raise ReconstructionError("no-overlap", "images do not overlap: no pair of "
                                       "images shares enough matched features")
@@ -260,17 +293,21 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         if poses is not None and options.use_known_poses:
             say("triangulation")
             rec = _triangulate_known(database, image_dir, files, intrinsics, poses, root,
-                                     options)
+                                     options, lap)
             metric = True
         else:
             say("mapping")
             rec, metric = _map_unknown(database, image_dir, root, poses, files, options)
-    return _to_model(rec, files, names, intrinsics, metric)
+            lap("mapping_s")
+    model = _to_model(rec, files, names, intrinsics, metric)
+    lap("conversion_s")
+    return SparseModel(**{**model.__dict__, "timing": timing, "keypoints": keypoints})
 
 
 def _triangulate_known(database: Path, image_dir: Path, files: Sequence[str],
                        intrinsics: CameraIntrinsics, poses: NDArray[np.float64], root: Path,
-                       options: SfmOptions) -> pycolmap.Reconstruction:
+                       options: SfmOptions, lap: Callable[[str], None]
+                       ) -> pycolmap.Reconstruction:
     rec = pycolmap.Reconstruction()
     db = pycolmap.Database.open(str(database))
     try:
@@ -290,6 +327,7 @@ def _triangulate_known(database: Path, image_dir: Path, files: Sequence[str],
     out = root / "triangulated"
     out.mkdir()
     rec = pycolmap.triangulate_points(rec, database, image_dir, out, options=mapping)
+    lap("triangulation_s")
     if options.refine_poses and rec.num_points3D() > 0:
         given = np.array([poses[files.index(rec.image(i).name)][:3, 3]
                           for i in rec.reg_image_ids()])
@@ -299,12 +337,13 @@ def _triangulate_known(database: Path, image_dir: Path, files: Sequence[str],
         ba.refine_extra_params = False
         ba.print_summary = False
         ba.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
-        ba.ceres.solver_options.num_threads = options.threads
+        ba.ceres.solver_options.num_threads = options.ba_threads
         pycolmap.bundle_adjustment(rec, ba)
         refined = np.array([rec.image(i).projection_center() for i in rec.reg_image_ids()])
         sim = pycolmap.estimate_sim3d(refined, given)
         if sim is not None:
             rec.transform(sim)
+        lap("bundle_adjustment_s")
     return rec
 
 

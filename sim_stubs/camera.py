@@ -21,12 +21,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from grasp.cliutil import float_list
+from common.cli import float_list
 from grasp.ply import write_ply
 from perception.geometry import CameraIntrinsics, perturb_poses
 from perception.orbit import default_rings, orbit_poses
 from sim_stubs.objects import BUILTIN_OBJECTS, builtin_object
 from sim_stubs.scene import Scene, SceneConfig
+from sim_stubs.textures import TEXTURE_LEVELS
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,9 +45,11 @@ class OrbitCapture:
 def capture_orbit(obj: str = "box", views: int = 36, rings: int = 2, distance: float = 0.30,
                   intrinsics: CameraIntrinsics | None = None, position_noise: float = 0.0,
                   angle_noise: float = 0.0, seed: int = 0, textured: bool = True,
-                  texture_size: int = 2048, scene: Scene | None = None) -> OrbitCapture:
+                  texture_size: int = 2048, scene: Scene | None = None,
+                  texture: str = "rich") -> OrbitCapture:
     """Render ``views`` views on ``rings`` rings around a built-in object (or in a given
-    ``scene``); ``position_noise`` (m) and ``angle_noise`` (rad) are the σ of the pose errors."""
+    ``scene``); ``position_noise`` (m) and ``angle_noise`` (rad) are the σ of the pose errors;
+    ``texture`` is the object's texture level (``textured=False``: object and table plain)."""
     k = intrinsics or CameraIntrinsics.default()
     per_ring = max(3, round(views / rings))
     mesh = builtin_object(obj) if scene is None else scene.mesh
@@ -54,7 +57,7 @@ def capture_orbit(obj: str = "box", views: int = 36, rings: int = 2, distance: f
     poses = orbit_poses(target, default_rings(distance, rings, per_ring))
     noisy = perturb_poses(poses, position_noise, angle_noise, np.random.default_rng(seed))
     own = scene is None
-    scene = scene or Scene(SceneConfig(obj, textured, seed, texture_size), k)
+    scene = scene or Scene(SceneConfig(obj, textured, seed, texture_size, texture), k)
     try:
         images = [scene.render(p) for p in poses]
     finally:
@@ -88,6 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--pose-noise", default="0,0", type=float_list(2, "--pose-noise"),
                         help="σ of arm-pose errors: POSITION_M,ANGLE_RAD (e.g. 0.001,0.0035)")
     parser.add_argument("--textureless", action="store_true", help="plain object and table")
+    parser.add_argument("--texture", choices=TEXTURE_LEVELS, default="rich",
+                        help="the object's texture (the table keeps its wood texture)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
@@ -100,7 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: bad arguments: {exc}", file=sys.stderr)
         return 2
     capture = capture_orbit(args.object, args.views, args.rings, args.distance, intrinsics,
-                            sigma_p, sigma_a, args.seed, not args.textureless)
+                            sigma_p, sigma_a, args.seed, not args.textureless,
+                            texture=args.texture)
     write_capture(args.out, capture)
     surface = builtin_object(args.object).surface(20000, args.seed)
     write_ply(args.out / "TRUE_SURFACE.ply", surface, comment=f"true surface of {args.object}")

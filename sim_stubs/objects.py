@@ -22,8 +22,14 @@ from numpy.typing import NDArray
 
 from grasp.cloud import OrientedCloud
 
-BUILTIN_OBJECTS = ("box", "container", "cylinder", "mug")
-"""Names accepted by :func:`builtin_object`."""
+BUILTIN_OBJECTS = ("box", "container", "cylinder", "mug", "big_box", "flat_box", "tall",
+                   "bowl", "fruit", "pan", "bracket")
+"""Names accepted by :func:`builtin_object` (the first four are the original test objects;
+the others widen the perception benchmark: faces meeting the table, thin handles, curved
+and concave bodies, a tall narrow and a low flat object)."""
+
+Part = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]
+"""One piece of a mesh: vertices V×3 (m), faces F×3, uv V×2 in [0, 1]² of its own tile."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,8 +118,26 @@ def box_mesh(size_x: float, size_y: float, size_z: float, name: str = "box",
              z0: float = 0.0) -> ObjectMesh:
     """An axis-aligned box standing on z = z0, centred on the z axis; one atlas tile per face."""
     builder = _Builder(3, [], [], [])
-    h = np.array([size_x, size_y, size_z]) / 2
-    centre = np.array([0.0, 0.0, z0 + h[2]])
+    for part in _box_parts((size_x, size_y, size_z), (0.0, 0.0, z0 + size_z / 2)):
+        builder.add(*part)
+    return builder.build(name)
+
+
+def _assemble(name: str, parts: list[Part]) -> ObjectMesh:
+    """One mesh of several (possibly overlapping) parts, each on its own atlas tile."""
+    tiles = int(np.ceil(np.sqrt(len(parts))))
+    builder = _Builder(tiles, [], [], [])
+    for part in parts:
+        builder.add(*part)
+    return builder.build(name)
+
+
+def _box_parts(size: tuple[float, float, float], centre: tuple[float, float, float]
+               ) -> list[Part]:
+    """The six faces of an axis-aligned box of ``size`` (m) around ``centre`` (m)."""
+    parts = []
+    h = np.asarray(size, dtype=np.float64) / 2
+    centre = np.asarray(centre, dtype=np.float64)
     for axis in range(3):
         for sign in (1.0, -1.0):
             n = np.zeros(3)
@@ -125,8 +149,8 @@ def box_mesh(size_x: float, size_y: float, size_z: float, name: str = "box",
             verts = (centre + n * h[axis] + corners[:, :1] * u_axis * h
                      + corners[:, 1:] * v_axis * h)
             uv = (corners + 1) / 2
-            builder.add(verts, _grid_faces(2, 2), uv)
-    return builder.build(name)
+            parts.append((verts, _grid_faces(2, 2), uv))
+    return parts
 
 
 def revolved_mesh(profile: NDArray[np.float64], name: str, segments: int = 96,
@@ -138,6 +162,16 @@ def revolved_mesh(profile: NDArray[np.float64], name: str, segments: int = 96,
     (r, z) half-plane, e.g. bottom centre → outer wall upwards → top centre.
     """
     builder = _Builder(2, [], [], [])
+    builder.add(*_revolved_part(profile, segments))
+    for part in extra or []:
+        builder.add(*part)
+    return builder.build(name)
+
+
+def _revolved_part(profile: NDArray[np.float64], segments: int = 96,
+                   centre: tuple[float, float] = (0.0, 0.0)) -> Part:
+    """The surface of revolution of a (radius, z) profile about a vertical axis through
+    ``centre`` (x, y, m); the profile runs as in :func:`revolved_mesh`."""
     profile = np.asarray(profile, dtype=np.float64)
     angles = np.linspace(0.0, 2 * np.pi, segments + 1)
     r, z = profile[:, 0][:, None], profile[:, 1][:, None]
@@ -146,10 +180,19 @@ def revolved_mesh(profile: NDArray[np.float64], name: str, segments: int = 96,
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(profile, axis=0), axis=1))])
     u, v = np.meshgrid(angles / (2 * np.pi), arc / arc[-1])
     faces = _grid_faces(len(profile), segments + 1)
-    builder.add(verts.reshape(-1, 3), faces, np.stack([u.ravel(), v.ravel()], 1))
-    for part in extra or []:
-        builder.add(*part)
-    return builder.build(name)
+    verts = verts.reshape(-1, 3) + [centre[0], centre[1], 0.0]
+    return verts, faces, np.stack([u.ravel(), v.ravel()], 1)
+
+
+def _fruit_profile(height: float = 0.085, radius: float = 0.040, taper: float = 0.3,
+                   samples: int = 40) -> NDArray[np.float64]:
+    """A pear-like body: a sphere of ``radius`` cut flat at the table, narrowing by
+    ``taper`` towards its top, ``height`` tall (m)."""
+    centre = height - radius
+    z = np.linspace(0.0, height, samples)
+    r = np.sqrt(np.clip(radius**2 - (z - centre) ** 2, 0.0, None)) * (1 - taper * z / height)
+    r[-1] = 0.0
+    return np.concatenate([[[0.0, 0.0]], np.stack([r, z], 1)])
 
 
 def _handle(centre_x: float, z_low: float, z_high: float, reach: float, tube: float,
@@ -180,6 +223,15 @@ def builtin_object(name: str) -> ObjectMesh:
     - ``container``: a bottle-like plastic container 90 mm tall, Ø 40 mm at its widest.
     - ``cylinder``: Ø 50 × 100 mm.
     - ``mug``: Ø 80 × 90 mm, open, 4 mm walls, with a handle along +x.
+    - ``big_box``: 80 × 60 × 45 mm, large faces meeting the table in straight edges.
+    - ``flat_box``: 90 × 65 × 18 mm, low and flat.
+    - ``tall``: Ø 32 × 150 mm, tall and narrow.
+    - ``bowl``: Ø 100 × 45 mm, open, concave inside, 4 mm rim.
+    - ``fruit``: a pear-like curved body, Ø 80 mm, 85 mm tall, flat where it stands.
+    - ``pan``: a Ø 80 × 25 mm pot with a thin 70 × 10 × 8 mm handle along +x, 12 mm above
+      the table.
+    - ``bracket``: an L: a 90 × 40 × 12 mm foot with a 12 × 40 × 70 mm upright at one end
+      (a concave inner corner).
     """
     if name == "box":
         return box_mesh(0.030, 0.120, 0.060, name)
@@ -194,4 +246,22 @@ def builtin_object(name: str) -> ObjectMesh:
                    (0, 0.006)]
         handle = _handle(0.038, 0.020, 0.075, 0.030, 0.006)
         return revolved_mesh(np.array(profile), name, extra=[handle])
+    if name == "big_box":
+        return box_mesh(0.080, 0.060, 0.045, name)
+    if name == "flat_box":
+        return box_mesh(0.090, 0.065, 0.018, name)
+    if name == "tall":
+        return revolved_mesh(np.array([(0, 0), (0.016, 0), (0.016, 0.150), (0, 0.150)]), name)
+    if name == "bowl":
+        profile = [(0, 0), (0.030, 0), (0.044, 0.020), (0.050, 0.045), (0.046, 0.045),
+                   (0.040, 0.022), (0.027, 0.004), (0, 0.004)]
+        return revolved_mesh(np.array(profile), name)
+    if name == "fruit":
+        return revolved_mesh(_fruit_profile(), name)
+    if name == "pan":
+        pot = _revolved_part(np.array([(0, 0), (0.040, 0), (0.040, 0.025), (0, 0.025)]))
+        return _assemble(name, [pot, *_box_parts((0.075, 0.010, 0.008), (0.0725, 0.0, 0.016))])
+    if name == "bracket":
+        return _assemble(name, [*_box_parts((0.090, 0.040, 0.012), (0.0, 0.0, 0.006)),
+                                *_box_parts((0.012, 0.040, 0.070), (-0.039, 0.0, 0.035))])
     raise ValueError(f"unknown object '{name}' (built in: {', '.join(BUILTIN_OBJECTS)})")

@@ -34,7 +34,7 @@ from numpy.typing import NDArray  # noqa: E402
 from grasp.cloud import OrientedCloud  # noqa: E402
 from perception.geometry import CameraIntrinsics, as_pose  # noqa: E402
 from sim_stubs.objects import ObjectMesh, builtin_object  # noqa: E402
-from sim_stubs.textures import rich_texture, table_texture  # noqa: E402
+from sim_stubs.textures import TEXTURE_LEVELS, object_texture, table_texture  # noqa: E402
 
 TABLE_SIZE = 0.8
 """Edge of the square table top (m), centred on the origin."""
@@ -45,12 +45,21 @@ _OPENCV_TO_MUJOCO = np.diag([1.0, -1.0, -1.0])
 @dataclass(frozen=True)
 class SceneConfig:
     """What the world holds: the object (a built-in name or a mesh), whether it and the
-    table are textured, the texture seed and the atlas resolution (texels per side)."""
+    table are textured at all (False: both plain), the texture seed, the atlas resolution
+    (texels per side), the object's texture level (:data:`sim_stubs.textures.TEXTURE_LEVELS`)
+    and whether the table keeps its wood texture when the object has none."""
 
     obj: str | ObjectMesh = "box"
     textured: bool = True
     seed: int = 0
     texture_size: int = 2048
+    texture: str = "rich"
+    table_textured: bool = True
+
+    def __post_init__(self) -> None:
+        if self.texture not in TEXTURE_LEVELS:
+            raise ValueError(f"unknown texture level '{self.texture}' "
+                             f"(one of {', '.join(TEXTURE_LEVELS)})")
 
 
 def _floats(values: NDArray[np.float64]) -> str:
@@ -84,18 +93,24 @@ class Scene:
         self.mesh = config.obj if isinstance(config.obj, ObjectMesh) else builtin_object(config.obj)
         k = self.intrinsics
         assets: dict[str, bytes] = {}
-        if config.textured:
-            assets["object.png"] = cv2.imencode(
-                ".png", rich_texture(config.texture_size, config.seed)[..., ::-1])[1].tobytes()
+        object_plain = not config.textured or config.texture == "none"
+        table_plain = not config.textured or (object_plain and not config.table_textured)
+        materials = ""
+        if object_plain:
+            materials += '<material name="m_obj" rgba="0.75 0.72 0.68 1" specular="0"/>'
+        else:
+            assets["object.png"] = cv2.imencode(".png", object_texture(
+                config.texture, config.texture_size, config.seed)[..., ::-1])[1].tobytes()
+            materials += ('<texture name="t_obj" type="2d" file="object.png"/>'
+                          '<material name="m_obj" texture="t_obj" specular="0" shininess="0"/>')
+        if table_plain:
+            materials += '<material name="m_table" rgba="0.55 0.55 0.58 1" specular="0"/>'
+        else:
             assets["table.png"] = cv2.imencode(
                 ".png", table_texture(config.texture_size, config.seed + 1)[..., ::-1])[1].tobytes()
-            materials = ('<texture name="t_obj" type="2d" file="object.png"/>'
-                         '<texture name="t_table" type="2d" file="table.png"/>'
-                         '<material name="m_obj" texture="t_obj" specular="0" shininess="0"/>'
-                         '<material name="m_table" texture="t_table" specular="0" shininess="0"/>')
-        else:
-            materials = ('<material name="m_obj" rgba="0.75 0.72 0.68 1" specular="0"/>'
-                         '<material name="m_table" rgba="0.55 0.55 0.58 1" specular="0"/>')
+            materials += ('<texture name="t_table" type="2d" file="table.png"/>'
+                          '<material name="m_table" texture="t_table" specular="0" '
+                          'shininess="0"/>')
         xml = f"""
 <mujoco model="perception_scene">
   <visual>

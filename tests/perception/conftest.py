@@ -28,3 +28,10 @@ def container_orbit() -> OrbitCapture:
     """24 views on one ring of the 90 mm container, arm-pose errors of 1 mm / 0.2°."""
     return capture_orbit("container", 24, 1, 0.22, FAST_CAMERA, 0.001, np.radians(0.2),
                          seed=2, texture_size=1024)
+
+
+@pytest.fixture(scope="session")
+def big_box_orbit() -> OrbitCapture:
+    """24 views on one ring of the 80 × 60 × 45 mm box (large faces meeting the table)."""
+    return capture_orbit("big_box", 24, 1, 0.25, FAST_CAMERA, 0.001, np.radians(0.2),
+                         seed=4, texture_size=1024)

@@ -15,7 +15,7 @@ import pytest
 from grasp.ply import read_ply
 from perception.__main__ import main as perception_main
 from perception.cloud import Roi
-from perception.evaluation import evaluate, visible_mask
+from perception.evaluation import evaluate, smooth_mask, visible_mask
 from perception.pipeline import PipelineOptions, build_model
 from perception.sfm import ReconstructionError, SfmOptions
 from sim_stubs.camera import capture_orbit, write_capture
@@ -29,22 +29,29 @@ def _score(capture, obj: str, cloud):
         depths = [scene.render_depth(p) for p in capture.true_poses]
         surface = scene.object_surface(200000, include_bottom=False)
     return evaluate(cloud, surface, visible_mask(surface, capture.true_poses, depths,
-                                                 capture.intrinsics))
+                                                 capture.intrinsics),
+                    smooth=smooth_mask(surface, sample=20000))
 
 
-@pytest.mark.parametrize(("fixture", "obj", "roi"), [
-    ("box_orbit", "box", Roi((0.0, 0.0, 0.03), 0.11)),
-    ("container_orbit", "container", Roi((0.0, 0.0, 0.045), 0.09)),
+@pytest.mark.parametrize(("fixture", "obj", "roi", "table"), [
+    ("box_orbit", "box", Roi((0.0, 0.0, 0.03), 0.11), None),
+    ("container_orbit", "container", Roi((0.0, 0.0, 0.045), 0.09), None),
+    ("big_box_orbit", "big_box", Roi((0.0, 0.0, 0.022), 0.11), (0.0, 0.0, 1.0, 0.0)),
 ])
-def test_known_poses_reconstruct_the_true_surface(request, fixture, obj, roi):
+def test_known_poses_reconstruct_the_true_surface(request, fixture, obj, roi, table):
     capture = request.getfixturevalue(fixture)
-    result = build_model(capture.images, capture.names, capture.intrinsics, capture.poses, roi)
+    result = build_model(capture.images, capture.names, capture.intrinsics, capture.poses, roi,
+                         table=table)
     assert result.metric
     score = _score(capture, obj, result.cloud)
     assert score.median_error < 0.001
     assert score.p90_error < 0.003
     assert score.completeness > 0.85
     assert np.degrees(score.normal_error) < 8.0
+    assert np.degrees(score.normal_p90) < 25.0
+    # no slab of the table beside the straight bottom edges, with or without the known plane
+    assert score.table_fraction < 0.005
+    assert result.coverage > 0.7  # the estimate errs low (docs/perception.md)
     # refined poses are closer to the truth than the arm's (1 mm σ per axis)
     refined = np.linalg.norm(result.sparse.poses[:, :3, 3] - capture.true_poses[:, :3, 3], axis=1)
     given = np.linalg.norm(capture.poses[:, :3, 3] - capture.true_poses[:, :3, 3], axis=1)
@@ -92,7 +99,8 @@ def test_cli_writes_the_world_frame_cloud_with_negative_roi_and_debug_output(tmp
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     done = subprocess.run([sys.executable, "-m", "perception", "model", str(folder), "--camera",
                            str(folder / "CAMERA.json"), "--poses", str(folder / "POSES.json"),
-                           "--roi=-0.002,0.001,0.03,0.11", "--out", str(out), "--debug-dir",
+                           "--roi=-0.002,0.001,0.03,0.11", "--table=0", "--out", str(out),
+                           "--debug-dir",
                            str(debug)], capture_output=True, text=True, env=env, timeout=240)
     assert done.returncode == 0, done.stderr
     cloud = read_ply(out)
@@ -101,6 +109,10 @@ def test_cli_writes_the_world_frame_cloud_with_negative_roi_and_debug_output(tmp
     assert near_box.mean() > 0.99 and cloud.points[:, 2].min() > 0
     assert (debug / "cloud.png").stat().st_size > 1000
     assert (debug / "sparse" / "points3D.bin").exists()
+    # quiet: only our own progress and result lines, nothing of COLMAP's log
+    lines = done.stderr.strip().splitlines()
+    assert lines and all(line.startswith("[") for line in lines[:-1]), done.stderr
+    assert "oriented points" in lines[-1] and "cover" in lines[-1]
 
 
 def test_too_few_images_exit_1_without_a_cloud(tmp_path, box_orbit, capsys):
@@ -134,12 +146,22 @@ def FAST_CAMERA_LOCAL():  # noqa: N802 - the conftest constant, without importin
     return CameraIntrinsics.default(320, 240, np.radians(50.0))  # failures need no detail
 
 
+def test_plain_object_on_a_textured_table_is_refused_for_too_little_texture():
+    plain = capture_orbit("box", 12, 1, 0.25, FAST_CAMERA_LOCAL(), texture="none", seed=3,
+                          texture_size=512)
+    with pytest.raises(ReconstructionError) as caught:
+        build_model(plain.images, plain.names, plain.intrinsics, plain.poses,
+                    Roi((0.0, 0.0, 0.03), 0.1), table=(0.0, 0.0, 1.0, 0.0))
+    assert caught.value.reason == "textureless"
+    assert str(caught.value).startswith("too little texture on the object")
+
+
 def test_textureless_object_exit_1_and_says_so(tmp_path, capsys):
     plain = capture_orbit("box", 12, 1, 0.25, FAST_CAMERA_LOCAL(), textured=False)
     code, out = _run_cli(tmp_path, plain, "--poses", str(tmp_path / "images" / "POSES.json"))
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and not Path(out).exists()
-    assert err[-1].startswith("error: textureless")
+    assert err[-1].startswith("error: too little texture")
 
 
 def test_reconstruction_that_misses_the_object_exit_1(tmp_path, box_orbit, capsys):
@@ -147,7 +169,7 @@ def test_reconstruction_that_misses_the_object_exit_1(tmp_path, box_orbit, capsy
                          "--roi=0.25,0.25,0.03,0.05")
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and not Path(out).exists()
-    assert "does not cover the object" in err[-1]
+    assert err[-1].startswith("error: object not covered")
 
 
 @pytest.mark.parametrize("problem", ["roi", "camera", "poses", "missing-dir"])

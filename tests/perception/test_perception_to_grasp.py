@@ -34,3 +34,24 @@ def test_grasps_on_the_reconstruction_match_those_on_the_true_box(box_orbit):
     best = seen.grasps[0]
     assert best.pose[2, 2] < -0.95 and abs(best.pose[0, 0]) > 0.95
     assert abs(best.pose[1, 3]) < 0.010 and best.width == pytest.approx(0.030, abs=0.007)
+
+
+def test_grasps_on_the_reconstructed_container_match_those_on_its_true_surface(container_orbit):
+    # a body of revolution: the best grasps differ only by the turn about its axis, so
+    # compare what does not depend on it: width, height, distance from the axis, approach
+    c = container_orbit
+    model = build_model(c.images, c.names, c.intrinsics, c.poses, Roi((0.0, 0.0, 0.045), 0.09),
+                        table=(0.0, 0.0, 1.0, 0.0))
+    seen = plan(model.cloud, table=0.0, top=10)
+    truth = plan(builtin_object("container").surface(20000, seed=0), table=0.0, top=10)
+    assert seen.grasps and truth.grasps
+
+    def invariants(g) -> np.ndarray:
+        origin = g.pose[:3, 3]
+        return np.array([g.width, origin[2], np.hypot(origin[0], origin[1]), g.pose[2, 2]])
+
+    best = invariants(seen.grasps[0])
+    tolerance = np.array([0.006, 0.010, 0.010, np.sin(np.radians(15.0))])
+    assert any((np.abs(best - invariants(g)) <= tolerance).all() for g in truth.grasps)
+    best_true = invariants(truth.grasps[0])
+    assert any((np.abs(best_true - invariants(g)) <= tolerance).all() for g in seen.grasps)
