@@ -27,9 +27,14 @@ from .config import WorldConfig
 from .mjcf import GRIPPER, build_model, hand_names
 
 CRASH_DEPTH = 0.001
-"""m: a robot part this deep in the table or the object is a collision."""
+"""m: a robot part this deep in the table is a collision."""
 CRASH_FORCE = 2.0
 """N: … or pressing this hard on it."""
+OBJECT_CRASH_DEPTH = 0.0002
+"""m: a robot part this deep in the object (outside a grasp) is a collision: a touch that
+could push the object or tip it over."""
+OBJECT_CRASH_FORCE = 0.3
+"""N: … or pressing this hard on it (enough to tip a 150 g box 60 mm tall)."""
 GRASP_NORMAL_COS = math.cos(math.radians(45.0))
 """A pad contact counts as grasping when its normal is within 45° of the closing axis."""
 PAD_LOOKAHEAD = 0.004
@@ -318,7 +323,9 @@ class World:
                     continue  # the held object resting against the hand
             mujoco.mj_contactForce(self.model, self.data, int(i), force)
             depth = -float(dist[i])
-            if depth < CRASH_DEPTH and force[0] < CRASH_FORCE:
+            limits = ((OBJECT_CRASH_DEPTH, OBJECT_CRASH_FORCE) if other == _OBJECT
+                      else (CRASH_DEPTH, CRASH_FORCE))
+            if depth < limits[0] and force[0] < limits[1]:
                 continue
             towards = normal[i] if robot_is_1 else -normal[i]
             motor, driven = self._motor_for(int(rg), self.data.contact.pos[i], towards)
