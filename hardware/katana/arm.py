@@ -501,7 +501,6 @@ class Katana:
             pending = set(ALL_MOTORS)
             unacked: set[int] = set()
             rounds = 0
-            frozen_at = tuple(enc) if enc is not None else ()
             while pending and (rounds == 0 or time.monotonic() < deadline):
                 rounds += 1
                 for sid in sorted(pending):
@@ -514,14 +513,23 @@ class Katana:
                     freeze = p.set_motor(sid, p.MOTOR_FREEZE, pos)
                     ok = self._attempt(lambda r=freeze: self._acked(r, "stop"), rounds=1)
                     (unacked.discard if ok is not None else unacked.add)(sid)
-                still, enc, flags = self._still_motors()
+                still, new_enc, new_flags = self._still_motors()
                 pending -= still
-            if enc is not None:
-                frozen_at = tuple(enc)
+                # a failed read keeps the last values (never unblock a crashed motor)
+                enc, flags = new_enc or enc, new_flags or flags
         if pending:
-            detail = "freeze not acknowledged" if pending <= unacked else "not still"
-            raise StopUnconfirmed(sorted(pending), f"{detail} after {rounds} round(s)")
-        return StopReport(time.monotonic() - t0, rounds, frozen_at)
+            silent = sorted(pending & unacked)
+            moving = sorted(pending - unacked)
+            detail = "; ".join(
+                part
+                for part in (
+                    f"freeze not acknowledged by {', '.join(map(str, silent))}" if silent else "",
+                    f"still moving or unread: {', '.join(map(str, moving))}" if moving else "",
+                )
+                if part
+            )
+            raise StopUnconfirmed(sorted(pending), f"{detail} (after {rounds} round(s))")
+        return StopReport(time.monotonic() - t0, rounds, tuple(enc or ()))
 
     def _still_motors(
         self,

@@ -83,7 +83,7 @@ def test_a_stop_that_cannot_be_confirmed_names_every_motor(emulator, katana) -> 
     with pytest.raises(StopUnconfirmed) as info:
         arm.stop(timeout=0.5)
     assert info.value.motors == (1, 2, 3, 4, 5, 6)
-    assert "freeze not acknowledged" in str(info.value)
+    assert "freeze not acknowledged by 1, 2, 3, 4, 5, 6" in str(info.value)
 
 
 class RunawayMotorArm:
@@ -149,7 +149,7 @@ def test_stop_names_the_one_motor_it_could_not_confirm() -> None:
             with pytest.raises(StopUnconfirmed) as info:
                 arm.stop(timeout=0.3)
         assert info.value.motors == (3,), str(info.value)
-        assert "not still" in str(info.value)
+        assert "still moving or unread: 3" in str(info.value)
         assert set(dev.freezes) == {1, 2, 3, 4, 5, 6}  # every motor was sent its freeze
         assert dev.freezes.count(3) > 1  # and the runaway one again, round after round
     finally:
