@@ -110,7 +110,7 @@ def test_a_flood_of_queries_is_bounded_and_every_query_answered(node_rig) -> Non
     replies: list[tuple[bool, dict]] = []
     lock = threading.Lock()
     done = threading.Event()
-    n = 300
+    n = 1000
 
     def on_reply(reply: zenoh.Reply) -> None:
         ok = reply.ok is not None
