@@ -35,6 +35,23 @@ def _boxes(width: float, hand: HandGeometry) -> list[tuple[NDArray, NDArray]]:
     return [(b.lo[0], b.hi[0]) for b in hand_boxes(hand, width)]
 
 
+def _finish_view(ax, lo: NDArray, hi: NDArray, table: float | None, elev: float,
+                 azim: float) -> None:
+    """The table (m) as a grey plane, equal axes (mm) around [lo, hi], the view angles."""
+    if table is not None:
+        xx, yy = np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])
+        ax.plot_surface(xx, yy, np.full_like(xx, table * 1000.0), color="0.7", alpha=0.3)
+    span, mid = (hi - lo).max() / 2, (hi + lo) / 2
+    ax.set_xlim(mid[0] - span, mid[0] + span)
+    ax.set_ylim(mid[1] - span, mid[1] + span)
+    ax.set_zlim(mid[2] - span, mid[2] + span)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_xlabel("x mm")
+    ax.set_ylabel("y mm")
+    ax.set_zlabel("z mm")
+
+
 def _voxel_faces(centres: NDArray, size: float) -> list[NDArray]:
     faces = []
     eye = np.eye(4)
@@ -73,19 +90,7 @@ def render_plan(result: PlanResult, path: str | os.PathLike[str], *, show: int =
                                                  edgecolors=c, linewidths=0.5))
             every = np.concatenate(polys)
             lo, hi = np.minimum(lo, every.min(axis=0)), np.maximum(hi, every.max(axis=0))
-        if table is not None:
-            xx, yy = np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])
-            ax.plot_surface(xx, yy, np.full_like(xx, table * mm), color="0.7", alpha=0.3)
-        span = (hi - lo).max() / 2
-        mid = (hi + lo) / 2
-        ax.set_xlim(mid[0] - span, mid[0] + span)
-        ax.set_ylim(mid[1] - span, mid[1] + span)
-        ax.set_zlim(mid[2] - span, mid[2] + span)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_xlabel("x mm")
-        ax.set_ylabel("y mm")
-        ax.set_zlabel("z mm")
+        _finish_view(ax, lo, hi, table, elev, azim)
     best = result.grasps[0] if result.grasps else None
     title = (f"{model.voxels} surface voxels, {result.feasible} feasible; "
              f"best F = {best.score:.3g} "
@@ -124,18 +129,7 @@ def render_grasp(cloud, model, pose: NDArray | None, width: float | None,
                                                  edgecolors="tab:red", linewidths=0.5))
             every = np.concatenate(polys)
             lo, hi = np.minimum(lo, every.min(axis=0)), np.maximum(hi, every.max(axis=0))
-        if table is not None:
-            xx, yy = np.meshgrid([lo[0], hi[0]], [lo[1], hi[1]])
-            ax.plot_surface(xx, yy, np.full_like(xx, table * mm), color="0.7", alpha=0.3)
-        span, mid = (hi - lo).max() / 2, (hi + lo) / 2
-        ax.set_xlim(mid[0] - span, mid[0] + span)
-        ax.set_ylim(mid[1] - span, mid[1] + span)
-        ax.set_zlim(mid[2] - span, mid[2] + span)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_xlabel("x mm")
-        ax.set_ylabel("y mm")
-        ax.set_zlabel("z mm")
+        _finish_view(ax, lo, hi, table, elev, azim)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path)

@@ -26,7 +26,6 @@ from grasp.planner import plan
 
 PLANNERS = ("planner", "random-antipodal", "top-down-centroid")
 TABLE = 0.0
-LABELS = ("firm", "slipped", "dropped", "collision at pregrasp", "hits table", "no grasp")
 
 
 @dataclass(frozen=True)
@@ -188,4 +187,4 @@ def settings_text(seeds: int, squeeze: float, friction: float, arm_base, config)
             f"opening {config.hand.max_opening * 1000:.0f} mm{arm}")
 
 
-__all__ = ["LABELS", "PLANNERS", "Trial", "print_report", "run", "settings_text", "summary"]
+__all__ = ["PLANNERS", "Trial", "print_report", "run", "settings_text", "summary"]
