@@ -241,8 +241,8 @@ def register(observed: OrientedCloud | ArrayLike, model: OrientedCloud,
     moved_obs = pts @ start[:3, :3].T + start[:3, 3]
     shift = planar_pose(*(model.points.mean(axis=0) - moved_obs.mean(axis=0))[:2], 0.0)
     best = None
-    for init in (start, shift @ start):
-        t_i = _icp(source, target, init, opt)
+    for begin in (start, shift @ start):
+        t_i = _icp(source, target, begin, opt)
         fit_i = _fit(pts, tree, model.normals, t_i, opt.fit_distance)
         if best is None or fit_i[0] > best[1][0] + 0.01:
             best = (t_i, fit_i)

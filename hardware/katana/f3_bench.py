@@ -14,7 +14,6 @@ The simulated set-up (docs/f3.md §5): the map's z = 0 is the floor, the table t
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -26,7 +25,7 @@ from functools import partial
 import numpy as np
 from numpy.typing import NDArray
 
-from common.cli import float_list
+from common.cli import OneLineParser, float_list
 from grasp.uncertainty import Stance, planar_pose, rotation_angle
 
 F = NDArray[np.float64]
@@ -342,7 +341,7 @@ def _describe(best: dict | None, runner_ups: int) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m hardware.katana.f3_bench", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument("what", choices=("stance", "correct"))

@@ -102,3 +102,14 @@ def test_an_unreachable_object_gets_a_reason(pool):
         search.choose(np.array([np.nan, 0, 0]), _predict(0.01))
     with pytest.raises(ValueError, match="table size"):
         TableTop((0.0, 0.0), (0.0, 1.0))
+
+
+def test_the_benchmark_refuses_bad_arguments_in_one_line():
+    import subprocess
+    import sys
+
+    for args in (["correct", "--views", "7"], ["stance", "--start-sigma", "x"]):
+        out = subprocess.run([sys.executable, "-m", "hardware.katana.f3_bench", *args],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2
+        assert len(out.stderr.strip().splitlines()) == 1, out.stderr
