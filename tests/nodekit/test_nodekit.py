@@ -224,3 +224,28 @@ def test_default_session_opens_without_a_router() -> None:
 def test_numbers_returns_float_array() -> None:
     a = numbers({"p": [[0, 1], [2, 3]]}, "p", (None, 2))
     assert isinstance(a, np.ndarray) and a.shape == (2, 2)
+
+
+def test_command_watchdog_needs_the_commanders_own_heartbeat() -> None:
+    from hardware.nodekit.watchdog import CommandWatchdog
+
+    fired: list[str] = []
+    dog = CommandWatchdog(0.2, lambda client, silent_for: fired.append(client))
+    assert not dog.link_alive(None)  # a motion must name its client
+    assert not dog.link_alive("ghost")  # waits one timeout for a first beat, then says no
+    dog.on_heartbeat(b'{"client": "cmdr", "seq": 1}')
+    assert dog.link_alive("cmdr")
+    off = CommandWatchdog(0.0, lambda c, s: None)
+    assert off.link_alive(None) and not off.enabled
+
+
+def test_open_session_names_a_bad_config_in_one_line(capsys) -> None:
+    from hardware.nodekit.runtime import open_session
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"client"')
+    cfg.insert_json5("connect/endpoints", '["tcp/127.0.0.1:1"]')  # nothing listens there
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    assert open_session(cfg, "test node") is None
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("test node: cannot open the Zenoh session: ")
