@@ -3,11 +3,13 @@
     python -m app run --config robot.toml
     python -m app run --sim [--object NAME] [--seed S] [--robot NAME] [--listen EP]
         [--config robot.toml (its pick settings)] [--base-start X,Y,THETA] [--time-scale K]
+    python -m app run ... --ui [--ui-port N]   (the tablet page, docs/ui.md)
     python -m app router --config router.json5
     python -m app bench [--json]
 
-`run` prints the Zenoh endpoint it listens on as its first stdout line (when it listens)
-and runs until SIGTERM / Ctrl-C. Exit 2 on a bad configuration (one line on stderr).
+`run` prints the Zenoh endpoint it listens on as its first stdout line (when it listens),
+the page's URL as the second with --ui, and runs until SIGTERM / Ctrl-C. Exit 2 on a
+bad configuration (one line on stderr).
 """
 
 from __future__ import annotations
@@ -107,23 +109,64 @@ def run(args: argparse.Namespace) -> int:
             config.settings, base_from_plate=xyz_yaw(sim.arm_mount),
             **({} if sim.tool_from_camera is None else {"tool_from_camera": sim.tool_from_camera}))
         config = dataclasses.replace(config, base=sim.base_port is not None, camera=sim.camera,
-                                     settings=settings, base_pose=sim.base_start)
+                                     settings=settings, base_pose=sim.base_start,
+                                     table=sim.table or config.table)
         notes = tuple(f"--sim: {n}" for n in sim.notes)
         for n in notes:
             print(n, file=sys.stderr, flush=True)
     daemon = Daemon(config, session, notes)
     stop = threading.Event()
+    ui = None
     try:
         daemon.start()
         if config.zenoh.listen:
             print(config.zenoh.listen[0], flush=True)
+        if args.ui:
+            ui = _start_ui(config, args.ui_port)
+            print(ui.url, flush=True)
         _serve(daemon, stop)
+    except (OSError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     finally:
+        if ui is not None:
+            ui.close()
         daemon.close()
         session.close()
         if sim is not None:
             sim.close()
     return 0
+
+
+class _Ui:
+    """The tablet page (app/ui, docs/ui.md): its bridge's own session and its server."""
+
+    def __init__(self, bridge, server) -> None:
+        self.bridge, self.server, self.url = bridge, server, server.url
+
+    def close(self) -> None:
+        self.server.close()
+        self.bridge.close()
+
+
+def _start_ui(config, port: int | None) -> _Ui:
+    """Start the page's bridge (connected to the daemon's endpoint, or the configured
+    ones) and its HTTP/WebSocket server on `[ui] host` (default loopback)."""
+    from .ui.bridge import Bridge, BridgeConfig
+    from .ui.server import UiServer
+
+    u = config.ui
+    connect = config.zenoh.listen[:1] or config.zenoh.connect
+    bridge = Bridge(BridgeConfig(config.robot, tuple(connect), u.get("user"), u.get("password"),
+                                 bool(u.get("router_auth", False)),
+                                 "peer" if config.zenoh.listen else "client"))
+    try:
+        server = UiServer(bridge, str(u.get("host", "127.0.0.1")),
+                          int(port if port is not None else u.get("port", 0)))
+    except RuntimeError:
+        bridge.close()
+        raise
+    return _Ui(bridge, server)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -140,6 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--journal", help="journal file (overrides the config)")
     r.add_argument("--time-scale", type=float, default=1.0,
                    help="--sim: the emulators' clock speed-up")
+    r.add_argument("--ui", action="store_true",
+                   help="also serve the tablet page (its URL is the second stdout line)")
+    r.add_argument("--ui-port", type=int, help="the page's port (default [ui] port or free)")
     r.add_argument("--base-start", type=_pose3, metavar="X,Y,THETA",
                    help="--sim: where the world puts the base (map; default the world's)")
     r.add_argument("-v", "--verbose", action="store_true")

@@ -42,6 +42,8 @@ class DaemonConfig:
     stale: float = 1.0
     base_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     settings: PickSettings = field(default_factory=PickSettings)
+    table: dict[str, list[float]] | None = None
+    ui: dict[str, Any] = field(default_factory=dict)
 
 
 def _get(d: dict[str, Any], key: str, kind: type | tuple[type, ...], default: Any,
@@ -84,7 +86,8 @@ def _matrix(d: dict[str, Any], key: str, default: np.ndarray, where: str) -> np.
 
 def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
     """Build and check a DaemonConfig from the parsed TOML tables."""
-    known = {"robot", "zenoh", "daemon", "arm", "base", "camera", "pick", "workspace"}
+    known = {"robot", "zenoh", "daemon", "arm", "base", "camera", "pick", "workspace", "ui",
+             "world"}
     unknown = set(raw) - known
     if unknown:
         raise ConfigError(f"unknown table(s) {', '.join(sorted(unknown))}; known: "
@@ -147,6 +150,16 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
         timeouts=timeouts,
     )
     ws = raw.get("workspace", {})
+    world = raw.get("world", {})
+    table = None
+    if "table_center" in world or "table_size" in world:
+        table = {"center": list(_vec(world, "table_center", 3, None, "world")),
+                 "size": list(_vec(world, "table_size", 2, None, "world"))}
+    ui = raw.get("ui", {})
+    for key, kind in (("host", str), ("port", int), ("user", str), ("password", str),
+                      ("router_auth", bool)):
+        if key in ui:
+            _get(ui, key, kind, None, "ui")
     return DaemonConfig(
         robot=name, zenoh=zopts, tick_hz=tick,
         journal=base_dir / _get(dmn, "journal", str, "unseen-grasp-journal.sqlite", "daemon"),
@@ -158,7 +171,7 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
         arm_reach=_get(arm, "reach", (int, float), 0.62, "arm"),
         stale=_get(dmn, "stale", (int, float), 1.0, "daemon"),
         base_pose=_vec(base, "pose", 3, (0.0, 0.0, 0.0), "base"),
-        settings=settings,
+        settings=settings, table=table, ui=dict(ui),
     )
 
 

@@ -28,7 +28,7 @@ from py_trees.common import Status
 from behaviors.geometry import map_from_arm
 from behaviors.task import PickTask
 from behaviors.tree import Inputs, build_pick_tree
-from hardware.nodekit.payload import BadRequest
+from hardware.nodekit.payload import BadRequest, decode_object, number
 from hardware.nodekit.zenoh_config import build_config
 
 from . import requests as rq
@@ -59,6 +59,7 @@ class Active:
     error: str | None = None
     cancel: bool = False
     tree_sig: tuple[str, ...] = field(default_factory=tuple)
+    model_sent: tuple[bool, Any] = (False, None)
 
 
 def _dumps(obj: Any) -> str:
@@ -111,6 +112,8 @@ class Daemon:
             s.declare_queryable(k.estop, self._on_estop),
             s.declare_queryable(k.status_all, self._on_status),
             s.declare_queryable(k.tree, self._on_tree),
+            s.declare_queryable(k.history, self._on_history),
+            s.declare_queryable(k.map, self._on_map),
             self.io.arm.watch_alive(lambda ok: self.events.put(("alive", "arm", ok))),
         ]
         if self.io.base is not None:
@@ -220,6 +223,23 @@ class Daemon:
         with self._lock:
             tree = dict(self._tree)
         query.reply(self.keys.tree, _dumps(tree), encoding=JSON)
+
+    def _on_history(self, query: zenoh.Query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            req = decode_object(raw, max_bytes=rq.MAX_SMALL_BYTES)
+            limit = int(number(req, "limit", 0, 500, default=50))
+        except BadRequest as exc:
+            self._reply(query, {"error": "bad_request", "field": exc.field,
+                                "message": f"{exc.field}: {exc.message}"}, ok=False)
+            return
+        self._reply(query, {"tasks": self.journal.recent(limit)})
+
+    def _on_map(self, query: zenoh.Query) -> None:
+        """What the robot knows of its surroundings (map frame): the table, if configured."""
+        self._reply(query, {"frame": "map", "table": self.config.table,
+                            "workspace": {"min": list(self.config.workspace[0]),
+                                          "max": list(self.config.workspace[1])}})
 
     def _reply(self, query: zenoh.Query, body: dict[str, Any], ok: bool = True) -> None:
         try:
@@ -391,6 +411,7 @@ class Daemon:
                 return
             if a.state == "accepted":
                 a.state = "executing"
+            self._publish_model(a)
             rep = a.inputs.read("report")
             if rep is not None:
                 a.stage, a.progress, a.message = rep.stage, rep.progress, rep.message
@@ -490,6 +511,21 @@ class Daemon:
         with self._lock:
             self._tree = snap
         self._pubs["tree"].put(_dumps(snap))
+
+    def _publish_model(self, a: Active) -> None:
+        """`task/model/<task>` once the model exists and again when a grasp is chosen:
+        up to 2000 of its points (map) and the grasp (pose, width) for a UI."""
+        cloud, grasp = a.inputs.read("cloud"), a.inputs.read("grasp")
+        if cloud is None or (a.model_sent[0] and a.model_sent[1] is grasp):
+            return
+        a.model_sent = (True, grasp)
+        points = np.asarray(cloud[0])
+        step = max(1, -(-len(points) // 2000))
+        body = {"task": a.task, "points": points[::step].round(4).tolist(),
+                "grasp": None if grasp is None else {"pose": grasp.pose.tolist(),
+                                                     "width": grasp.width,
+                                                     "F": grasp.score}}
+        self.session.put(self.keys.model(a.task), _dumps(body), encoding=JSON)
 
     def mode(self) -> str:
         if self.gate.engaged:

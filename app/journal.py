@@ -97,6 +97,19 @@ class Journal:
         return [dict(zip(("stamp", "state", "stage", "error", "message"), r, strict=True))
                 for r in rows]
 
+    def recent(self, limit: int = 50) -> list[dict[str, Any]]:
+        """The newest `limit` tasks, newest first (`finished`: when a final state was
+        reached, else None)."""
+        with self._lock:
+            rows = self._db.execute(f"SELECT {', '.join(COLUMNS)} FROM tasks ORDER BY created "
+                                    "DESC LIMIT ?", (int(limit),)).fetchall()
+        out = []
+        for r in rows:
+            row = dict(zip(COLUMNS, r, strict=True))
+            row["finished"] = row["updated"] if row["state"] in FINAL else None
+            out.append(row)
+        return out
+
     def recover(self) -> list[dict[str, Any]]:
         """End every unfinished task `aborted` / `daemon_restart`; returns their rows."""
         with self._lock:

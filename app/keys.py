@@ -24,7 +24,12 @@ class TaskKeys:
     state = property(lambda self: f"{self.root}/state")
     pose = property(lambda self: f"{self.root}/pose")
     alive = property(lambda self: f"{self.root}/app/alive")
-    tree = property(lambda self: f"{self.root}/app/tree")
+    tree = property(lambda self: f"{self.root}/tree")
+    history = property(lambda self: f"{self.root}/task/history")
+    map = property(lambda self: f"{self.root}/map")
+
+    def model(self, task: str) -> str:
+        return f"{self.root}/task/model/{task}"
 
     def status(self, task: str) -> str:
         return f"{self.root}/task/status/{task}"

@@ -74,8 +74,7 @@ def serve(path: str | Path, stop: threading.Event | None = None) -> int:
     return 0
 
 
-TABLET_QUERIES = ("robot/*/task/pick", "robot/*/task/cancel", "robot/*/task/status/*",
-                  "robot/*/estop")
+TABLET_QUERIES = ("robot/*/task/*", "robot/*/task/status/*", "robot/*/estop")
 TABLET_READS = ("robot/*/state", "robot/*/task/status/*")
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")

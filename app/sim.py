@@ -46,6 +46,7 @@ class SimRobot:
     children: list[subprocess.Popen[str]] = field(default_factory=list)
     world: Any = None
     base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    table: dict[str, list[float]] | None = None
     nodes: dict[str, subprocess.Popen[str]] = field(default_factory=dict)
 
     def close(self) -> None:
@@ -107,7 +108,9 @@ def _with_world(world_launch: Any, robot: str, obj: str | None, seed: int,
     wcfg = world.config.world
     return SimRobot(str(world.katana_port), base_port, True, (*ARM_MOUNT, 0.0),
                     np.asarray(wcfg.tool_from_camera, float), notes, world=world,
-                    base_start=tuple(float(v) for v in wcfg.base_start))
+                    base_start=tuple(float(v) for v in wcfg.base_start),
+                    table={"center": [float(v) for v in wcfg.table.center],
+                           "size": [float(v) for v in wcfg.table.size]})
 
 
 def _emulators_only(time_scale: float) -> SimRobot:

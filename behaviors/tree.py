@@ -112,15 +112,19 @@ def guarded(ctx: Context, child: Behaviour) -> Behaviour:
 
 
 class Inputs:
-    """The daemon's blackboard client of one task: the keys it writes before each tick."""
+    """The daemon's blackboard client of one task: the keys it writes before each tick
+    (WRITE) and those it reports from (READ)."""
 
-    KEYS = ("task", "pose", "pose_cov", "estop", "drivers_ok", "report", "failure")
+    KEYS = ("task", "pose", "pose_cov", "estop", "drivers_ok")
+    READS = ("report", "failure", "cloud", "grasp")
 
     def __init__(self, ctx: Context) -> None:
         self.ns = ctx.ns
         self.bb = py_trees.blackboard.Client(name=f"daemon{ctx.ns}", namespace=ctx.ns)
         for key in self.KEYS:
             self.bb.register_key(key=key, access=Access.WRITE)
+        for key in self.READS:
+            self.bb.register_key(key=key, access=Access.READ)
 
     def write(self, **values: object) -> None:
         for key, value in values.items():

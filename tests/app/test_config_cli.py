@@ -62,3 +62,21 @@ def test_client_with_nobody_to_answer_exits_2():
     r = _run("app.client", "--robot", "nobody", "--connect", free_endpoint(), "--timeout",
              "0.5", "estop", "on")
     assert r.returncode == 2 and "no answer" in r.stderr
+
+
+def test_sim_with_ui_prints_endpoint_then_url(tmp_path):
+    """`app run --sim --ui`: the first line is the Zenoh endpoint, the second the page."""
+    import urllib.request
+
+    from app import procs
+
+    proc = procs.spawn("app", ["run", "--sim", "--ui", "--robot", "u1", "--journal",
+                               str(tmp_path / "j.sqlite")])
+    try:
+        endpoint = procs.first_line(proc, "daemon", 120.0)
+        url = procs.first_line(proc, "ui", 60.0)
+        assert endpoint.startswith("tcp/127.0.0.1:") and url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200 and b"<" in page.read(200)
+    finally:
+        procs.stop(proc)

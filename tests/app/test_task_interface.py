@@ -159,4 +159,13 @@ def test_status_state_pose_and_tree_are_published(idle):
                       == task and t, 10.0, "tree snapshot")
     assert "E-stop released?" in tree["text"] and tree["nodes"][0]["depth"] == 0
     assert any(n["name"] == "Re-plan without the failed grasp" for n in tree["nodes"])
+    model = idle.client.next_sample(idle.client.keys.model(task), 20.0)
+    assert model["task"] == task and 0 < len(model["points"]) <= 2000
     idle.client.cancel(task)
+    ok, history = idle.client.query(idle.client.keys.history, {"limit": 5})
+    assert ok and history["tasks"][0]["task"] == task and len(history["tasks"]) <= 5
+    assert history["tasks"][0]["state"] == "canceled" and history["tasks"][0]["finished"]
+    ok, bad = idle.client.query(idle.client.keys.history, {"limit": "all"})
+    assert not ok and bad["field"] == "limit"
+    ok, where = idle.client.query(idle.client.keys.map, {})
+    assert ok and where["frame"] == "map" and "table" in where
