@@ -53,6 +53,7 @@ from .transport import READ_TIMEOUT, Transport
 log = logging.getLogger(__name__)
 
 CALIBRATION_SEARCH = 32000  # ticks: a target beyond every mechanical stop
+CALIBRATION_SPEED = 25  # ticks per 10 ms while searching a stop (KNI's type 300)
 ALL_MOTORS = tuple(range(1, NUM_MOTORS + 1))
 ARM_MOTORS = tuple(range(1, NUM_JOINTS + 1))
 TARGET_ROUNDS = 4  # rounds of the transport's tries for a `C` target (12 attempts in all)
@@ -199,13 +200,9 @@ class Katana:
                 self._set(sid, p.MOTOR_OFF, enc[sid - 1], what="motors off")
 
     def calibrate(self, timeout: float = 120.0) -> None:
-        """Calibrate in the model's style ("400": all motors at once; "300": motor by
-        motor), then leave the motors holding.
-
-        The 300 sequence per motor: `C, SID, 4, ±32000` drives it towards its stop, the
-        stop is found by zero velocity (or msf 1), `C, SID+128, 8, encoder offset` sets
-        the actual position, then the motor moves to its park position. Sending the
-        search with the CALIB flag is an inference, checked against the emulator only."""
+        """Calibrate in the model's style ("400": all motors at once, `C, 0, 4, 32000`;
+        "300": motor by motor in `calibration_order`, KNI's sequence: `_calibrate_motor`),
+        then leave the motors holding."""
         self._begin_motion()
         deadline = time.monotonic() + timeout
         with self._command_lock:
@@ -227,34 +224,48 @@ class Katana:
                     self._calibrate_motor(sid, deadline)
 
     def _calibrate_motor(self, sid: int, deadline: float) -> None:
+        """KNI's type-300 sequence for one motor (docs/katana.md, "Calibration"): set the
+        actual position to 0, lower the speed limit, drive towards the stop with a target
+        beyond the encoder range, detect the stop, set the actual position there to the
+        encoder offset, restore the speed limit, move to the park position."""
         motor = self.model.motors[sid - 1]
         toward = CALIBRATION_SEARCH if motor.encoder_offset > 0 else -CALIBRATION_SEARCH
-        self._set(sid, p.MOTOR_CALIBRATE, toward, what=f"calibration search of motor {sid}")
-        first = self._retry(lambda: self.motor_state(sid)).position
-        # at the stop: the flag says so, or the motor has moved and stands still again
-        self._wait_motor(
-            sid,
-            deadline,
-            lambda s: (
-                s.msf == p.MSF_MECH_STOP
-                or (
-                    s.msf != p.MSF_CALIBRATING
-                    and s.velocity == 0
-                    and abs(s.position - first) > self.model.move_tolerance
-                )
-            ),
-            self.poll_interval,
-            f"calibration of motor {sid}",
-        )
-        self._set(
-            sid,
-            p.MOTOR_FREEZE,
-            motor.encoder_offset,
-            actual=True,
-            what=f"set actual position of motor {sid}",
-        )
+        self._set(sid, p.MOTOR_ON, 0, actual=True, what=f"set actual position of motor {sid}")
+        self._speed_limit(sid, CALIBRATION_SPEED)
+        try:
+            self._set(sid, p.MOTOR_ON, toward, what=f"calibration search of motor {sid}")
+            first = self._retry(lambda: self.motor_state(sid)).position
+            # at the stop: the flag says so, or the motor has moved and stands still again
+            self._wait_motor(
+                sid,
+                deadline,
+                lambda s: (
+                    s.msf == p.MSF_MECH_STOP
+                    or (
+                        s.msf not in p.MOVING_FLAGS
+                        and s.velocity == 0
+                        and abs(s.position - first) > self.model.move_tolerance
+                    )
+                ),
+                self.poll_interval,
+                f"calibration of motor {sid}",
+            )
+            self._set(
+                sid,
+                p.MOTOR_ON,
+                motor.encoder_offset,
+                actual=True,
+                what=f"set actual position of motor {sid}",
+            )
+        finally:
+            self._speed_limit(sid, self.model.velocity_limit)
         self._set(sid, p.MOTOR_ON, motor.calibration_park, what=f"park motor {sid}")
         self.wait_for({sid: motor.calibration_park}, deadline - time.monotonic())
+
+    def _speed_limit(self, sid: int, ticks_per_10ms: int) -> None:
+        """`S, SID, 3, v, v, 0`: the motor's speed limit in both directions."""
+        v = max(1, min(int(ticks_per_10ms), 255))
+        self._retry(lambda: self.transport.exchange(p.parameters(sid, p.PARAM_SPEED_LIMITS, v, v)))
 
     def _wait_motor(
         self,

@@ -53,6 +53,9 @@ MSF_NOT_VALID = 128
 IDLE_FLAGS = frozenset({MSF_IDLE, MSF_POLY_DONE})
 MOVING_FLAGS = frozenset({MSF_MOVING, MSF_BUFFER_FULL})
 
+# `S` parameter blocks
+PARAM_SPEED_LIMITS = 3  # b1, b2: speed limits (ticks per 10 ms) of the two directions
+
 # trajectory `moreflag` / `exactflag`
 MORE_START = 0  # start now, more segments follow
 MORE_LAST = 1  # the last segment
