@@ -116,14 +116,18 @@ def estop_latency_base(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
     (|v| < 5 mm/s, |w| < 0.01 rad/s; odometry at the SIP rate, 10 Hz) and the arm too."""
     base = BaseSamples(robot.daemon.daemon.session, robot.name)
     arm = ArmSamples(robot.daemon.daemon.session, robot.name)
-    total, base_only = [], []
+    total, base_only, physical = [], [], []
     try:
         for i in range(repeats):
             ok, reply = robot.pick(f"bench-base-{i}-{time.time()}")
             task = reply["task"]
             wait_until(lambda task=task: (s := base.after(time.monotonic() - 0.3)) and
                        abs(s[-1][1]) > 0.05, 60.0, "base driving")
+            true_stop: list[float] = []
+            watcher = threading.Thread(target=_watch_true_stop, args=(
+                robot.base.model, true_stop), daemon=True)
             t0 = time.monotonic()
+            watcher.start()
             robot.client.estop(True)
 
             def still(t0: float = t0) -> float | None:
@@ -137,6 +141,9 @@ def estop_latency_base(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
             both = wait_until(still, 10.0, "base and arm still after the e-stop")
             total.append(both[0])
             base_only.append(both[1])
+            watcher.join(5.0)
+            if true_stop:
+                physical.append(true_stop[0] - t0)
             robot.wait_final(task, 10.0)
             robot.client.estop(False)
             robot.wait_mode("idle")
@@ -150,7 +157,19 @@ def estop_latency_base(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
         client.send("estop", {}, 5.0)
         acks.append(time.perf_counter() - t)
     return {"all_still": _ms(total), "base_still": _ms(base_only),
+            "base_true_stop": _ms(physical) if physical else None,
             "base_estop_command_ack": _ms(acks)}
+
+
+def _watch_true_stop(model: Any, out: list[float], timeout: float = 3.0) -> None:
+    """The moment the base emulator's true velocity reaches zero (polled at ~1 kHz)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v, w = model.velocity()
+        if abs(v) < 1e-3 and abs(w) < 1e-3:
+            out.append(time.monotonic())
+            return
+        time.sleep(0.001)
 
 
 def tick_rate_while_planning(robot: RobotUnderTest, repeats: int) -> dict[str, Any]:
@@ -208,7 +227,7 @@ def main(args: Any) -> int:
         robot.close()
     print("starting the daemon with the arm and the base ...", file=sys.stderr)
     mobile = RobotUnderTest(Path(tempfile.mkdtemp(prefix="app-bench-")), time_scale=1.0,
-                            base=True, standoff=0.9)
+                            base=True, base_in_process=True, standoff=0.9)
     try:
         out["estop_latency_with_base"] = estop_latency_base(mobile, repeats)
     finally:
@@ -229,4 +248,7 @@ def main(args: Any) -> int:
               f"(base alone: median {b['base_still']['median_ms']} ms; odometry at 10 Hz; the "
               f"base node acknowledges its estop command in "
               f"{b['base_estop_command_ack']['median_ms']} ms)")
+        if b["base_true_stop"]:
+            print(f"  the base's true velocity (emulator) is zero after: median "
+                  f"{b['base_true_stop']['median_ms']} ms, max {b['base_true_stop']['max_ms']} ms")
     return 0

@@ -140,13 +140,32 @@ def box_model(at: tuple[float, float, float] = BOX_AT) -> dict:
 
 
 class EmulatedBase(_Emulated):
-    """The base emulator (pty) and the real base node, connected to `endpoint`."""
+    """The base emulator (pty) and the real base node, connected to `endpoint`.
+    `in_process=True`: the emulator runs in this process (`self.model`, a
+    sim_stubs.base.PioneerEmulator, gives its true velocity), the node still apart."""
 
-    def __init__(self, robot: str, endpoint: str, time_scale: float = 1.0) -> None:
+    def __init__(self, robot: str, endpoint: str, time_scale: float = 1.0,
+                 in_process: bool = False) -> None:
         self.robot, self.endpoint = robot, endpoint
-        self.emulator = procs.spawn("sim_stubs.base", ["--pty", "--time-scale", str(time_scale)])
-        self.port = procs.first_line(self.emulator, "base emulator")
+        self.model = None
+        if in_process:
+            from sim_stubs.base import PioneerEmulator
+
+            self.model = PioneerEmulator(time_scale=time_scale)
+            self.port = self.model.serve_pty()
+        else:
+            self.emulator = procs.spawn("sim_stubs.base", ["--pty", "--time-scale",
+                                                           str(time_scale)])
+            self.port = procs.first_line(self.emulator, "base emulator")
         self.start_node()
+
+    def close(self) -> None:
+        if self.model is None:
+            super().close()
+            return
+        if self.node is not None:
+            procs.stop(self.node)
+        self.model.close()
 
     def start_node(self) -> None:
         self.node = procs.spawn("hardware.base.node", ["--port", self.port, "--robot",
@@ -158,7 +177,7 @@ class RobotUnderTest:
     the tests and the benchmark share."""
 
     def __init__(self, tmp: Path, time_scale: float = 3.0, base: bool = False,
-                 **settings: Any) -> None:
+                 base_in_process: bool = False, **settings: Any) -> None:
         self.name = f"r{uuid.uuid4().hex[:6]}"
         self.endpoint = free_endpoint()
         if base:  # the box stands 0.32 m ahead of base_link: stop where the base stands
@@ -167,7 +186,8 @@ class RobotUnderTest:
                                     base=base, settings=settings)
         self.daemon = DaemonThread(self.config)
         self.arm = EmulatedArm(self.name, self.endpoint, time_scale)
-        self.base = EmulatedBase(self.name, self.endpoint, time_scale) if base else None
+        self.base = EmulatedBase(self.name, self.endpoint, time_scale, base_in_process) \
+            if base else None
         self.session = client_session(self.endpoint)
         from .client import TaskClient
 
