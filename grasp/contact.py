@@ -99,18 +99,20 @@ def pair_table(
     n = len(centres)
     step = max(1, chunk_elements // max(1, n))
     centres_t = np.ascontiguousarray(centres.T)
+    square = np.einsum("vk,vk->v", centres, centres)
     kept = 0
     for lo in range(0, len(p1), step):
         sl = slice(lo, lo + step)
         own = centres[p1[sl]]
-        # (c_v − c_p)·e_p for each axis e: one matrix product and a per-row offset.
-        a = z0[sl] @ centres_t
-        a -= np.einsum("pk,pk->p", own, z0[sl])[:, None]
-        b = y0[sl] @ centres_t
-        b -= np.einsum("pk,pk->p", own, y0[sl])[:, None]
+        # q = c_v − c_p: depth d = q·x, and the in-plane distance² |q|² − d² (the frame is
+        # orthonormal), from two matrix products; a and b only for the rows kept.
         d = x[sl] @ centres_t
         d -= np.einsum("pk,pk->p", own, x[sl])[:, None]
-        rho2 = a * a + b * b
+        rho2 = own @ centres_t
+        rho2 *= -2.0
+        rho2 += square[None, :]
+        rho2 += square[p1[sl]][:, None]
+        rho2 -= d * d
         inner = rho2 <= inner2_all[sl, None]
         chunk = code[sl]
         chunk[(inner & (d > too_wide)).any(axis=1)] = Reject.TOO_WIDE
@@ -118,7 +120,10 @@ def pair_table(
         live = np.flatnonzero(chunk == Reject.NONE)
         flat = np.flatnonzero(rho2[live] <= r2_all[sl][live, None])
         g, v = live[flat // n], flat % n
-        rows.append((np.searchsorted(live, g) + kept, v, a[g, v], b[g, v], d[g, v]))
+        q = centres[v] - own[g]
+        rows.append((np.searchsorted(live, g) + kept, v,
+                     np.einsum("ek,ek->e", q, z0[sl][g]), np.einsum("ek,ek->e", q, y0[sl][g]),
+                     d[g, v]))
         kept += live.size
     if len(rows) == 1:
         group, voxel, a, b, d = rows[0]
