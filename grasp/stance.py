@@ -190,18 +190,21 @@ class StanceOption:
 class StanceChoice:
     """The chosen stop pose (None with a ``reason`` when nothing works), the runner-up
     stop poses (each with its own best grasp, best first), how many stop poses were
-    scored and the seconds it took."""
+    scored, the seconds it took and whether the fallback scorer chose."""
 
     best: StanceOption | None
     runner_ups: tuple[StanceOption, ...]
     considered: int
     reason: str | None
     seconds: float
+    fallback: bool = False
+    """True when no stop pose met the strict F3 and these come from the fallback scorer."""
 
     def to_json(self) -> dict:
         return {"best": None if self.best is None else self.best.to_json(),
                 "runner_ups": [o.to_json() for o in self.runner_ups],
-                "considered": self.considered, "reason": self.reason, "seconds": self.seconds}
+                "considered": self.considered, "reason": self.reason, "seconds": self.seconds,
+                "fallback": self.fallback}
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,9 +227,13 @@ class StanceSearch:
     w3: float
 
     def choose(self, start: ArrayLike, predict: CovariancePredictor,
-               runner_ups: int = 4) -> StanceChoice:
+               runner_ups: int = 4, fallback: StanceReach | None = None) -> StanceChoice:
         """Minimise F over (grasp, η) for a drive from ``start`` (x, y, θ in map);
-        ``predict(start, η)`` gives the base covariance (3×3, map) expected at η."""
+        ``predict(start, η)`` gives the base covariance (3×3, map) expected at η.
+
+        When no pair is finite and a ``fallback`` scorer is given (e.g. the arm's term
+        tolerating some failed sigma points), its choice is returned with ``fallback``
+        set: the least bad stop pose, to be re-checked after the drive (§3)."""
         t0 = time.perf_counter()
         s = np.asarray(start, dtype=np.float64).reshape(-1)
         if s.shape != (3,) or not np.isfinite(s).all():
@@ -235,10 +242,24 @@ class StanceSearch:
         stances = [Stance(self.etas[k], self.geometry.base_from_arm,
                           check_covariance(predict(s, self.etas[k]), 3, "predicted covariance"),
                           self.model_covariance) for k in rows]
+        options = self._options(s, rows, stances, self.reach)
+        used_fallback = False
+        if not options and fallback is not None:
+            options, used_fallback = self._options(s, rows, stances, fallback), True
+        reason = None if options else (
+            f"no stop pose among {len(self.etas)} around the table lets the arm reach a "
+            f"grasp under the predicted base error")
+        return StanceChoice(options[0] if options else None, tuple(options[1:1 + runner_ups]),
+                            len(self.etas), reason, time.perf_counter() - t0,
+                            used_fallback and bool(options))
+
+    def _options(self, s: Array, rows: NDArray[np.int64], stances: list[Stance],
+                 reach: StanceReach) -> list[StanceOption]:
+        """Each stop pose's best finite (grasp, F), best first."""
         options = []
         if stances:
-            f3 = np.asarray(self.reach.evaluate_stances(stances, self.poses[rows],
-                                                        self.usable[rows]), dtype=np.float64)
+            f3 = np.asarray(reach.evaluate_stances(stances, self.poses[rows],
+                                                   self.usable[rows]), dtype=np.float64)
             score = self.base_scores[None] + self.w3 * f3
             score[~self.usable[rows]] = np.inf
             for i, k in enumerate(rows):
@@ -249,11 +270,7 @@ class StanceSearch:
                 options.append(StanceOption(stances[i], j, self.poses[k, j], float(f3[i, j]),
                                             float(score[i, j]), drive))
         options.sort(key=lambda o: (o.score, o.drive, tuple(o.stance.eta)))
-        reason = None if options else (
-            f"no stop pose among {len(self.etas)} around the table lets the arm reach a "
-            f"grasp under the predicted base error")
-        return StanceChoice(options[0] if options else None, tuple(options[1:1 + runner_ups]),
-                            len(self.etas), reason, time.perf_counter() - t0)
+        return options
 
 
 def prepare_stances(poses: ArrayLike, base_scores: ArrayLike, widths: ArrayLike,

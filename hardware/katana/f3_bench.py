@@ -284,7 +284,7 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
                  start_sigma: tuple[float, float] = (0.01, math.radians(1.0))) -> dict:
     from grasp.planner import plan
     from grasp.stance import pool_from_grasps, prepare_stances
-    from hardware.katana.reach import KatanaStanceReach
+    from hardware.katana.reach import F3Options, KatanaStanceReach
 
     _, model = _scene_objects(obj)
     t0 = time.perf_counter()
@@ -300,6 +300,7 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
     )
     t2 = time.perf_counter()
     predict = predictor(np.diag([start_sigma[0] ** 2] * 2 + [start_sigma[1] ** 2]))
+    fallback = KatanaStanceReach(options=F3Options(max_failed=0.5), table=table)
     rng = np.random.default_rng(seed)
     choices = []
     t3, c3 = time.perf_counter(), time.process_time()
@@ -307,7 +308,7 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
         angle = rng.uniform(-math.pi, math.pi)
         r = rng.uniform(1.0, 3.0)
         start = np.array([r * math.cos(angle), r * math.sin(angle), rng.uniform(-math.pi, math.pi)])
-        choice = search.choose(start, predict)
+        choice = search.choose(start, predict, fallback=fallback)
         choices.append({"start": start.tolist(), **choice.to_json()})
     t4, c4 = time.perf_counter(), time.process_time()
     return {
@@ -319,7 +320,8 @@ def bench_stance(starts: int = 10, obj: str = "box", seed: int = 0,
         "prepare_s": t2 - t1,
         "choose_10_starts_s": t4 - t3, "choose_10_starts_cpu_s": c4 - c3,
         "per_start_s": (t4 - t3) / starts,
-        "found": sum(c["best"] is not None for c in choices),
+        "found": sum(c["best"] is not None and not c["fallback"] for c in choices),
+        "fallback": sum(c["fallback"] for c in choices),
         "choices": choices,
     }
 
@@ -369,11 +371,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{out['object']}: {out['pool_grasps']} pool grasps, {out['stop_poses']} stop "
                 f"poses ({out['reachable_stop_poses']} reachable); pool {out['pool_s']:.3f} s, "
                 f"prepare {out['prepare_s']:.3f} s, 10 starts {out['choose_10_starts_s']:.3f} s"
-                f" wall / {out['choose_10_starts_cpu_s']:.3f} s CPU ({out['found']} found)"
+                f" wall / {out['choose_10_starts_cpu_s']:.3f} s CPU ({out['found']} found, "
+                f"{out['fallback']} by the fallback)"
             )
             for c in out["choices"]:
+                tag = " (fallback)" if c["fallback"] else ""
                 print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): "
-                      f"{_describe(c['best'], len(c['runner_ups']))}")
+                      f"{_describe(c['best'], len(c['runner_ups']))}{tag}")
         return 0
     rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed)
     if args.json:

@@ -63,8 +63,10 @@ class F3Options:
       closing axis / tilted on its pads to fit the arm's approach plane
       (grasp.uncertainty.to_approach_plane). The default tilt, 5°, moves the ends of the
       60 mm pads by ±2.6 mm, what 3–5 mm of sponge takes up.
-    - ``max_failed``: the fraction of sigma points allowed to have no IK solution
-      (they then count with the joint correction of the worst solved one).
+    - ``max_failed``: the fraction of sigma points allowed to have no IK solution; each
+      then counts as a joint correction of ``failure_cost`` (rad; default 1 rad, about a
+      re-plan), so that fewer failures always rank better.
+    - ``link_clearance`` (m): with a table, how close the arm's links may come to it.
     """
 
     spread: float = 2.0
@@ -74,13 +76,15 @@ class F3Options:
     tilt_limit: float = math.radians(5.0)
     max_failed: float = 0.0
     link_clearance: float = 0.02
+    failure_cost: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("spread", "joint_scale"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"F3Options.{name} must be positive, got {v!r}")
-        for name in ("reaim_limit", "tilt_limit", "max_failed", "link_clearance"):
+        for name in ("reaim_limit", "tilt_limit", "max_failed", "link_clearance",
+                     "failure_cost"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"F3Options.{name} must be ≥ 0, got {v!r}")
@@ -286,8 +290,7 @@ def joint_corrections(
     dq = (q.reshape(len(idx), s, 5) - q0[idx, None]) * np.asarray(opt.joint_weights)
     sq = np.einsum("ksj,ksj->ks", dq, dq)
     failed = 1.0 - ok.mean(axis=1)
-    worst = np.where(ok, sq, -np.inf).max(axis=1, initial=0.0)
-    sq = np.where(ok, sq, worst[:, None])
+    sq = np.where(ok, sq, opt.failure_cost**2)
     s_q = np.where(failed > opt.max_failed + 1e-12, np.inf, np.sqrt(weight * sq.sum(axis=1)))
     s_q_all = f3.copy()
     s_q_all[idx] = s_q

@@ -78,7 +78,12 @@ def test_sigma_points_pushed_out_of_the_workspace_make_f3_infinite():
     assert detail.f3[0] == math.inf and detail.failed[0] > 0
     # allowing that many failures makes it finite again
     lenient = F3Options(max_failed=0.5)
-    assert KatanaReach.at_stance(wide, options=lenient).evaluate(edge)[0] < math.inf
+    soft = KatanaReach.at_stance(wide, options=lenient).detail(edge)
+    assert soft.f3[0] < math.inf
+    # each failed point counts as a correction of failure_cost (1 rad): fewer fail, better
+    failed_points = round(soft.failed[0] * 12)
+    weight = 1 / (2 * lenient.spread**2)
+    assert soft.s_q[0] >= lenient.failure_cost * math.sqrt(weight * failed_points) - 1e-12
 
 
 def test_near_the_reach_limit_scores_worse_than_mid_workspace():

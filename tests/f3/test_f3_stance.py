@@ -93,6 +93,19 @@ def test_a_fixed_base_scores_f3_zero_and_a_longer_drive_costs_more(search, pool)
     assert near.best.f3 < far.best.f3
 
 
+def test_a_fallback_names_the_least_bad_stop_pose_when_none_is_safe(search):
+    from hardware.katana.reach import F3Options
+
+    far = np.array([0.0, 4.0, -1.57])
+    strict = search.choose(far, _predict(0.03))  # 2σ ≈ 20 cm at the table
+    assert strict.best is None and not strict.fallback
+    lenient = KatanaStanceReach(options=F3Options(max_failed=0.75))
+    loose = search.choose(far, _predict(0.03), fallback=lenient)
+    assert loose.best is not None and loose.fallback and loose.best.f3 < math.inf
+    near = search.choose(np.array([0.0, 1.0, -1.57]), _predict(0.005), fallback=lenient)
+    assert near.best is not None and not near.fallback  # the strict choice stands
+
+
 def test_an_unreachable_object_gets_a_reason(pool):
     big = TableTop((0.0, 0.0), (3.0, 3.0), 0.0, 0.35)
     search = prepare_stances(*pool, big, (0.0, 0.0), KatanaStanceReach())
