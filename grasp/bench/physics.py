@@ -136,8 +136,11 @@ def summary(trials: list[Trial]) -> dict:
     by_planner: dict[str, list[Trial]] = {}
     for t in trials:
         by_planner.setdefault(t.planner, []).append(t)
-        out["objects"].setdefault(t.object, {"category": t.category}).setdefault(
-            t.planner, []).append(t.label)
+        row = out["objects"].setdefault(t.object, {"category": t.category})
+        row.setdefault(t.planner, []).append(t.label)
+        row.setdefault("plan_ms", {}).setdefault(t.planner, []).append(1000 * t.plan_s)
+    for row in out["objects"].values():
+        row["plan_ms"] = {p: statistics.median(v) for p, v in row["plan_ms"].items()}
     for name, ts in by_planner.items():
         n = len(ts)
         times = [t.plan_s for t in ts]
@@ -155,7 +158,7 @@ def print_report(trials: list[Trial], settings: str) -> None:
     s = summary(trials)
     planners = [p for p in PLANNERS if p in s["planners"]]
     print(f"physics lift test: {settings}")
-    head = "".join(f" {p[:17]:>17}" for p in planners)
+    head = "".join(f" {p[:24]:>24}" for p in planners)
     print(f"{'object':<18} {'category':<14}{head}")
     for name, row in s["objects"].items():
         cells = ""
@@ -164,9 +167,10 @@ def print_report(trials: list[Trial], settings: str) -> None:
             held = sum(lbl in ("firm", "slipped") for lbl in labels)
             firm = sum(lbl == "firm" for lbl in labels)
             bad = ",".join(sorted({_short(lbl) for lbl in labels if lbl != "firm"}))
-            cells += f" {f'{held}/{len(labels)} {firm}/{len(labels)} {bad}':>17}"
+            ms = row["plan_ms"].get(p, 0.0)
+            cells += f" {f'{held}/{len(labels)} {firm}/{len(labels)} {ms:.0f}ms {bad}':>24}"
         print(f"{name:<18} {row['category']:<14}{cells}")
-    print(f"{'(held n/N, firm n/N, failure labels)':<33}")
+    print("(held n/N, firm n/N, median planning time, failure labels)")
     for p in planners:
         r = s["planners"][p]
         labels = ", ".join(f"{k}: {v}" for k, v in sorted(r["labels"].items()))
