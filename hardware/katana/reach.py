@@ -16,7 +16,8 @@ turned into the approach plane (:func:`grasp.uncertainty.to_approach_plane`) and
 by the IK on the nominal solution's branch; S_q is the RMS joint correction (rad) over
 the sigma points; ∞ when the nominal pose has no solution or more than
 ``max_failed`` of the sigma points have none. Zero covariance gives exactly the fixed-base
-value.
+value. With a ``table`` (grasp.stance.TableTop, map) a solution whose links come within
+``F3Options.link_clearance`` of it counts as none.
 """
 
 from __future__ import annotations
