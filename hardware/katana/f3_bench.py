@@ -221,6 +221,7 @@ def bench_correct(
 
     mesh, model = _scene_objects(obj)
     home = home_stance()
+    # planned with the covariance the EKF predicts for the 0.73 m drive from the map origin
     nominal = Stance(
         home.eta, home.base_from_arm, predictor()(np.zeros(3), home.eta), MODEL_COVARIANCE
     )
@@ -379,7 +380,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"  start ({c['start'][0]:+.2f}, {c['start'][1]:+.2f}): "
                       f"{_describe(c['best'], len(c['runner_ups']))}{tag}")
         return 0
-    rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed)
+    try:
+        rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed)
+    except (RuntimeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(rows))
         return 0
