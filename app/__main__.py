@@ -105,9 +105,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             session.close()
             return 1
-        settings = dataclasses.replace(
-            config.settings, base_from_plate=xyz_yaw(sim.arm_mount),
-            **({} if sim.tool_from_camera is None else {"tool_from_camera": sim.tool_from_camera}))
+        from behaviors.work import TableSpec
+
+        extra: dict = {} if sim.tool_from_camera is None else {
+            "tool_from_camera": sim.tool_from_camera}
+        if sim.table is not None:
+            extra["table_footprint"] = TableSpec(tuple(sim.table["center"]),
+                                                 tuple(sim.table["size"]))
+        settings = dataclasses.replace(config.settings, base_from_plate=xyz_yaw(sim.arm_mount),
+                                       **extra)
         config = dataclasses.replace(config, base=sim.base_port is not None, camera=sim.camera,
                                      settings=settings, base_pose=sim.base_start,
                                      table=sim.table or config.table)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +155,11 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
     if "table_center" in world or "table_size" in world:
         table = {"center": list(_vec(world, "table_center", 3, None, "world")),
                  "size": list(_vec(world, "table_size", 2, None, "world"))}
+    if table is not None:
+        from behaviors.work import TableSpec
+
+        settings = replace(settings, table_footprint=TableSpec(
+            tuple(table["center"]), tuple(table["size"])))
     ui = raw.get("ui", {})
     for key, kind in (("host", str), ("port", int), ("user", str), ("password", str),
                       ("router_auth", bool)):

@@ -67,5 +67,6 @@ class PickSettings:
     timeouts: dict[str, float] = field(default_factory=lambda: dict(STAGE_TIMEOUTS))
     planner_top: int = 10
     model_sigma: float = 0.003  # m, 1σ of the model's position in map (F3's model error)
+    table_footprint: object = None  # behaviors.work.TableSpec of the known table, or None
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

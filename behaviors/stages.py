@@ -17,7 +17,7 @@ from . import geometry as geo
 from .pending import Outcome, ProcessJob
 from .stage import Script, Stage
 from .task import PickTask
-from .work import PlannedGrasp, StanceSpec, build_cloud, plan_grasps
+from .work import PlannedGrasp, StanceSpec, build_cloud, plan_grasps, plan_with_stance
 
 R, W = Access.READ, Access.WRITE
 
@@ -103,7 +103,8 @@ class Orbit(Stage):
         here = _pose(self)
         stances = [here]
         if self.port.has_base():
-            stances = [stance_around(target, here, s.standoff, a) for a in s.orbit_stances]
+            stances = [stance_around(target, here, s.standoff, a, s.table_footprint)
+                       for a in s.orbit_stances]
         per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
         images: list = []
         for k, stance in enumerate(stances):
@@ -159,12 +160,23 @@ class BuildModel(Stage):
 
 
 def stance_around(target: np.ndarray, base_pose: tuple[float, float, float],
-                  standoff: float, angle: float) -> tuple[float, float, float]:
+                  standoff: float, angle: float = 0.0, table: object = None,
+                  radius: float = 0.33) -> tuple[float, float, float]:
     """The stance `standoff` m from the target, facing it, turned by `angle` rad about
-    the target from the line to the base's current position (map)."""
+    the target from the line to the base's current position (map). With a known `table`
+    (behaviors.work.TableSpec) the stance moves out along that line until the base's
+    disc (`radius` m, with clearance) is off the table."""
     x, y, _ = base_pose
     bearing = math.atan2(y - target[1], x - target[0]) + angle
-    bx, by = target[0] + standoff * math.cos(bearing), target[1] + standoff * math.sin(bearing)
+    c, s = math.cos(bearing), math.sin(bearing)
+    d = standoff
+    if table is not None:
+        cx, cy = table.center[0], table.center[1]
+        hx, hy = table.size[0] / 2 + radius, table.size[1] / 2 + radius
+        while d < standoff + 3.0 and abs(target[0] + d * c - cx) < hx and \
+                abs(target[1] + d * s - cy) < hy:
+            d += 0.01
+    bx, by = target[0] + d * c, target[1] + d * s
     return (float(bx), float(by), math.atan2(target[1] - by, target[0] - bx))
 
 
@@ -184,9 +196,10 @@ def stance_for(target: np.ndarray, base_pose: tuple[float, float, float],
 
 class PlanGrasp(Stage):
     """Plans grasps on the model in a worker process. The stance is where the base will
-    stand (its current pose when there is no base). F3: with a base, the full term at the
-    stance with the covariance the EKF predicts there after the drive (docs/f3.md);
-    without, the arm's reach alone.
+    stand. With a base and a known table: the stop pose is chosen with the grasp around
+    the table (`work.plan_with_stance`, docs/f3.md §2); with a base and no table: a
+    stance `standoff` m from the target and the full F3 there; without a base: where it
+    stands, F3 = the arm's reach.
     Grasps in `excluded` (failed before) are left out."""
 
     stage = "plan"
@@ -199,6 +212,21 @@ class PlanGrasp(Stage):
         here = _pose(self)
         stance = (stance_for(np.asarray(self.bb.get("target")), here, s.standoff)
                   if self.port.has_base() else here)
+        if self.port.has_base() and s.table_footprint is not None:
+            from hardware.katana.kinematics import mount_pose
+
+            p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+            job = ProcessJob(plan_with_stance, points, normals, s.table_footprint, here,
+                             p_now, s.base_from_plate @ mount_pose(s.arm_model),
+                             tuple(self.bb.get("target")), np.eye(3) * s.model_sigma ** 2,
+                             list(self.get("excluded", [])), s.planner_top, s.approach,
+                             s.lift, name="plan")
+            out = yield job
+            stance, grasps = self.require(out, "no_grasp")
+            self.bb.set("grasp", grasps[0])
+            self.bb.set("stance", stance)
+            self.say(f"stop at {np.round(stance, 3).tolist()}, grasp {grasps[0].summary()}", 1.0)
+            return
         table = s.table if s.table is not None else float(np.min(points[:, 2]))
         spec = None
         if self.port.has_base():
@@ -249,7 +277,8 @@ class DriveToObserve(Stage):
             self.say("no base on this robot: the arm works from where it stands", 1.0)
             return
         here = _pose(self)
-        stance = stance_for(np.asarray(self.bb.get("target")), here, self.settings.standoff)
+        stance = stance_around(np.asarray(self.bb.get("target")), here, self.settings.standoff,
+                               table=self.settings.table_footprint)
         if _arrived(here, stance):
             self.say("already at the stance", 1.0)
             return

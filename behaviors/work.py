@@ -115,3 +115,61 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                      "pre-grasp and lift poses")
     say(1.0, f"{len(out)} grasps, best F = {out[0].score:.2f}")
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class TableSpec:
+    """The table in map the robot knows of: top centre (x, y, z) m and size (sx, sy) m
+    along map x and y."""
+
+    center: tuple[float, float, float]
+    size: tuple[float, float]
+
+
+def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
+                     start: tuple[float, float, float], start_covariance: np.ndarray,
+                     base_from_arm: np.ndarray, target: Sequence[float],
+                     model_covariance: np.ndarray, excluded: Sequence[np.ndarray], top: int,
+                     approach: float, lift: float, say: Progress
+                     ) -> tuple[tuple[float, float, float], list[PlannedGrasp]]:
+    """Where the base stops and the grasps from there (docs/f3.md §2): an arm-free plan
+    gives the grasp pool; `grasp.stance` scores every stop pose around the table (base
+    disc clear of it, arm within reach) with F3 under the covariance the EKF predicts
+    there after the drive from `start`; the best η is planned again with the full F3 at
+    that stance. Failed("no_grasp", reason) when no stop pose works."""
+    from grasp import OrientedCloud, plan
+    from grasp.cloud import CloudError
+    from grasp.stance import BaseGeometry, TableTop, pool_from_grasps, prepare_stances
+    from hardware.base.ekf import predict_covariance
+    from hardware.katana.reach import KatanaStanceReach
+
+    say(0.05, "grasp pool (no arm)")
+    try:
+        cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
+        pool = plan(cloud, table=float(table.center[2]), top=200)
+    except (CloudError, ValueError) as exc:
+        raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
+    if not pool.grasps:
+        raise Failed("no_grasp", pool.reason or "no grasp on the model")
+    top_of_table = TableTop((table.center[0], table.center[1]), tuple(table.size), 0.0,
+                            float(table.center[2]))
+    say(0.4, f"stop poses around the table for {len(pool.grasps)} grasps")
+    search = prepare_stances(*pool_from_grasps(pool.grasps), top_of_table,
+                             np.asarray(target, float)[:2], KatanaStanceReach(table=top_of_table),
+                             BaseGeometry(base_from_arm=np.asarray(base_from_arm, float)),
+                             model_covariance)
+    p0 = np.asarray(start_covariance, float)
+    choice = search.choose(np.asarray(start, float),
+                           lambda s, eta: predict_covariance(p0, s, eta))
+    if choice.best is None:
+        raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
+    eta = tuple(float(v) for v in choice.best.stance.eta)
+    say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
+    spec = StanceSpec(eta, np.asarray(base_from_arm, float),
+                      choice.best.stance.base_covariance, np.asarray(model_covariance, float))
+    from behaviors.geometry import se2
+
+    grasps = plan_grasps(points, normals, float(table.center[2]),
+                         se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
+                         approach, lift, spec, say)
+    return eta, grasps
