@@ -322,14 +322,23 @@ class Katana:
         timeout: float | None = None,
         reader: Reader | None = None,
     ) -> dict[int, int]:
-        """Open or close the gripper (motor 6 to its open / closed encoder value)."""
+        """Open or close the gripper (motor 6 to its open / closed encoder value).
+
+        Closing ends when the gripper stands still: at its closed value (nothing between
+        the fingers) or idle short of it (the fingers stopped on an object); the encoder
+        then says how far it closed (docs/katana.md, "Gripper")."""
         g = self.model.gripper
-        return self.move_encoders(
-            {GRIPPER: g.closed_encoder if close else g.open_encoder}, wait, timeout, reader
-        )
+        target = {GRIPPER: g.closed_encoder if close else g.open_encoder}
+        self.model.check_encoder(GRIPPER, target[GRIPPER])
+        return self._move(target, wait, timeout, reader, stall_ok=close)
 
     def _move(
-        self, targets: dict[int, int], wait: bool, timeout: float | None, reader: Reader | None
+        self,
+        targets: dict[int, int],
+        wait: bool,
+        timeout: float | None,
+        reader: Reader | None,
+        stall_ok: bool = False,
     ) -> dict[int, int]:
         with self._command_lock:
             self._begin_motion()
@@ -347,7 +356,7 @@ class Katana:
             if timeout is None:
                 ticks = max(abs(e - start[s - 1]) for s, e in targets.items())
                 timeout = 2.0 * ticks / (self.model.velocity_limit * 100.0) + 2.0
-            self.wait_for(targets, timeout, reader)
+            self.wait_for(targets, timeout, reader, stalled_from=start if stall_ok else None)
         return targets
 
     def follow_trajectory(
@@ -453,14 +462,19 @@ class Katana:
         timeout: float,
         reader: Reader | None = None,
         use_flags: bool = True,
+        stalled_from: tuple[int, ...] | None = None,
     ) -> ArmState:
         """Wait until every motor in `targets` is within the model's tolerance (ticks)
         and (with `use_flags`) no motor is moving. `reader` supplies states (default: read
-        the arm every `poll_interval`). Raises MotorCrashed, MoveAborted (stop()), or
+        the arm every `poll_interval`). With `stalled_from` (the encoders before the move
+        was sent) a motor that has left that position by more than the tolerance and that
+        two states in a row show idle within STILL_TICKS of one position counts as arrived
+        short of its target (a gripper stopped by the object it holds). Raises MotorCrashed, MoveAborted (stop()), or
         MoveTimeout (after stopping the arm)."""
         deadline = time.monotonic() + max(timeout, 0.0)
         tol = self.model.move_tolerance
         failures = 0
+        previous: ArmState | None = None
         while True:
             try:
                 state = reader() if reader is not None else self.read_state()
@@ -483,6 +497,19 @@ class Katana:
             idle = not use_flags or (bool(flags) and not state.moving)
             if near and idle:
                 return state
+            left = stalled_from is not None and all(
+                abs(state.encoders[s - 1] - stalled_from[s - 1]) > tol for s in targets
+            )
+            if left and bool(flags) and not state.moving:
+                if previous is not None and all(
+                    abs(state.encoders[s - 1] - previous.encoders[s - 1]) < STILL_TICKS
+                    for s in targets
+                ):
+                    return state
+                else:
+                    previous = state
+            else:
+                previous = None
             if self._stop.is_set():
                 raise MoveAborted("move stopped before reaching its target")
             if time.monotonic() > deadline:

@@ -278,6 +278,7 @@ class KatanaFirmware:
                 else:
                     mot.halt(t)
                     mot.msf = c.MSF_IDLE
+            mot.held = None  # a crash stops every motor's controller
         crashed = self.motors[sid - 1]
         crashed.crashed, crashed.msf = True, c.MSF_CRASHED
 

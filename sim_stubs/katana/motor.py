@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .constants import MSF_IDLE, MSF_MECH_STOP, MSF_POLY_DONE, TICK, VELOCITY_LIMIT
+from .constants import MSF_IDLE, MSF_MECH_STOP, MSF_MOVING, MSF_POLY_DONE, TICK, VELOCITY_LIMIT
 from .encoders import JointSpec
 from .spline import Linear, Motion, Segment
 
@@ -40,6 +40,7 @@ class Motor:
     last_dir: int = -1  # direction of the last motion (+1: towards larger values)
     checked_since: float = 0.0  # when the crash check or the block last began (emulated s)
     params: dict[int, bytes] = field(default_factory=dict)  # `S` blocks as last set
+    held: float | None = None  # target of a move that ended stopped at a block (true ticks)
 
     def bounds(self) -> tuple[float, float]:
         lo, hi = float(self.spec.encoder_min), float(self.spec.encoder_max)
@@ -71,6 +72,7 @@ class Motor:
         return None
 
     def halt(self, t: float) -> None:
+        self.held = None
         here = self.position(t)
         if self.motion is not None and here != self.motion.position(self.motion.t0):
             self.last_dir = 1 if here > self.motion.position(self.motion.t0) else -1
@@ -101,6 +103,8 @@ class Motor:
         kind, target = self.kind, self.motion.position(self.motion.end_time)
         self.halt(self.motion.end_time)
         stalled = kind == "search" or (kind == "move" and self.pos != target)
+        if kind == "move" and stalled and self.block is not None:
+            self.held = float(target)  # the controller still holds its set point
         if kind == "poly":
             self.msf = MSF_POLY_DONE
         elif kind == "calibrate":
@@ -121,10 +125,18 @@ class Motor:
         self.block, self.checked_since = (float(at), d), t  # one already past is held back
 
     def clear_block(self, t: float) -> None:
-        """Remove the obstacle: a move it held up goes on to its target from here; a
-        polynomial ends where it stands."""
+        """Remove the obstacle: a move it held up goes on to its target from here (also
+        one whose nominal time has ended: its set point is still the target, as the real
+        position controller's is); a polynomial ends where it stands."""
         here, m = self.position(t), self.motion
         self.block = None
+        if m is None and self.held is not None:
+            target, self.held = self.held, None
+            if target != here:
+                limit = self.speed_up if target > here else self.speed_down
+                self.motion, self.kind = Linear(here, target, t, limit / TICK), "move"
+                self.msf = MSF_MOVING
+            return
         if isinstance(m, Linear) and t < m.end_time:
             self.motion = Linear(here, m.target, t, m.speed)
         elif m is not None:

@@ -159,6 +159,17 @@ def test_gripper(emulator, katana) -> None:
     assert abs(arm.read_encoders()[5] - 31000) <= MODEL.move_tolerance  # open: 31000
 
 
+def test_gripper_closing_on_an_object_succeeds_where_it_stopped(emulated_arm) -> None:
+    arm, emu = emulated_arm()
+    emu.block_motor(5, 5000)  # an object between the pads: the fingers stop at 5000
+    arm.gripper(close=True, timeout=10.0)  # idle short of the closed target: closed on it
+    assert arm.read_encoders()[5] == 5000
+    emu.block_motor(5, None)
+    arm.gripper(close=False, timeout=10.0)
+    arm.gripper(close=True, timeout=10.0)  # nothing in the way: all the way
+    assert abs(arm.read_encoders()[5] - MODEL.gripper.closed_encoder) <= MODEL.move_tolerance
+
+
 def test_crash_and_recovery(emulator, katana) -> None:
     arm = katana(emulator("--crash-motor", "2", "--crash-after-move", "0.3").url)
     with pytest.raises(MotorCrashed) as info:

@@ -217,3 +217,27 @@ def test_tcp_clients_come_and_go_and_the_port_can_be_served_again() -> None:
             assert check(sock.recv(5)) == b"b\x03\x08"
     finally:
         g.close()
+
+
+def test_a_block_removed_after_the_move_ended_lets_the_gripper_close_on() -> None:
+    f, clock = make()
+    ask(f, set_motor(6, 24, -16768))
+    f.block_motor(GRIPPER, 5000)  # closed on an object
+    clock.t = 4.0  # the nominal close has ended: idle at the object
+    assert motor(f, 6) == (8, 5000, 0)
+    f.block_motor(GRIPPER, None)  # the object slipped out: the set point is still closed
+    clock.t = 4.5
+    assert f.motor_encoders()[GRIPPER] == 5000 - 50 * 180
+    clock.t = 10.0
+    assert motor(f, 6) == (8, -16768, 0)
+
+
+def test_a_new_command_forgets_the_held_target() -> None:
+    f, clock = make()
+    ask(f, set_motor(6, 24, -16768))
+    f.block_motor(GRIPPER, 5000)
+    clock.t = 4.0
+    ask(f, set_motor(6, 8, 5000))  # freeze where it stands
+    f.block_motor(GRIPPER, None)
+    clock.t = 5.0
+    assert f.motor_encoders()[GRIPPER] == 5000
