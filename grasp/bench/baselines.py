@@ -80,6 +80,20 @@ def _approach_in_plane(x: Array, origin: Array, reach: ReachTerm | None,
     return None
 
 
+def _in_arm_plane(x: Array, z: Array, origin: Array, reach: ReachTerm | None) -> Array:
+    """``z`` turned about x into the arm's plane through the final grasp origin (the pads
+    moved the origin off the plane through the contact); unchanged without an arm."""
+    plane = reach.constraint if reach is not None else None
+    if plane is None:
+        return z
+    normal, defined = plane.normals(origin[None])
+    turned = np.cross(x, normal[0])
+    if not defined[0] or np.linalg.norm(turned) < 1e-6:
+        return z
+    turned /= np.linalg.norm(turned)
+    return turned if turned @ z >= 0 else -turned
+
+
 def random_antipodal(cloud: OrientedCloud, config: PlannerConfig, *, table: float | None,
                      rng: np.random.Generator, reach: ReachTerm | None = None,
                      tries: int = 400) -> tuple[Array, float] | None:
@@ -114,7 +128,7 @@ def random_antipodal(cloud: OrientedCloud, config: PlannerConfig, *, table: floa
             lo, hi = found
             width = hi - lo
             origin = centre + 0.5 * (lo + hi) * x
-            pose = _frame(origin, x, z)
+            pose = _frame(origin, x, _in_arm_plane(x, z, origin, reach))
             rel = obstacles - centre
             pads = ((np.abs(rel @ y) <= 0.5 * hand.pad_width)
                     & (np.abs(rel @ z) <= 0.5 * hand.pad_length))
