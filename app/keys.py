@@ -4,14 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hardware.nodekit.keys import check_robot
+
 
 @dataclass(frozen=True)
 class TaskKeys:
     robot: str
 
     def __post_init__(self) -> None:
-        if not self.robot or any(c in self.robot for c in "/*$?#"):
-            raise ValueError(f"robot name {self.robot!r} must be one non-empty key chunk")
+        check_robot(self.robot)
 
     @property
     def root(self) -> str:

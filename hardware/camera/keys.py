@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hardware.nodekit.keys import check_robot
 from perception.geometry import CameraIntrinsics
 
 
@@ -14,8 +15,7 @@ class CameraKeys:
     robot: str
 
     def __post_init__(self) -> None:
-        if not self.robot or any(c in self.robot for c in "/*$?#"):
-            raise ValueError(f"robot name {self.robot!r} must be one non-empty key chunk")
+        check_robot(self.robot)
 
     @property
     def capture(self) -> str:
