@@ -101,7 +101,9 @@ def same_grasp(a: F, b: F, distance: float = 0.01, angle: float = math.radians(1
 def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model: ArmModel,
                    count: int, distance: tuple[float, float] = (0.12, 0.35),
                    max_off_axis: float = math.radians(8.0), steps: int = 13,
-                   floor: float | None = None, clearance: float = 0.12) -> list[View]:
+                   floor: float | None = None, clearance: float = 0.12,
+                   table: object = None, link_radius: float = 0.06,
+                   path_from: ArrayLike | None = None) -> list[View]:
     """Up to `count` camera views of `target` (map) that the arm really takes from where
     it stands, spread over the directions it can see the target from.
 
@@ -111,6 +113,10 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     distance in `distance` m, with the tool point at least `clearance` m from the target
     and camera, tool point, elbow and wrist above `floor` z in map (if given; the arm in
     the ROS convention: elevations q2 and q2 + q3), are candidates; then
+    with a known `table` (behaviors.work.TableSpec) no point of the upper arm, forearm or
+    hand within `link_radius` m of the table's top where it is over the table, also
+    along the straight joint-space line from `path_from` (e.g. home) if given — an
+    approximation: the Katana's `move` drives each motor at its own speed; then
     farthest-point sampling on the viewing directions picks `count` of them, the first
     the most frontal; they are returned in a chain of short joint moves (each the one
     nearest the last, largest joint change), so the hand does not sweep across the scene."""
@@ -133,12 +139,20 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     keep = (cos >= math.cos(max_off_axis)) & (dist >= distance[0]) & (dist <= distance[1])
     keep &= np.linalg.norm(tools[:, :3, 3] - target, axis=1) >= clearance
     if floor is not None:  # camera, tool point, elbow and wrist above the floor
-        l1, l2 = model.segment_lengths[:2]
-        shoulder = arm_in_map[2, 3]
-        elbow = shoulder + l1 * np.sin(grid[:, 1])
-        wrist = elbow + l2 * np.sin(grid[:, 1] + grid[:, 2])
-        keep &= (cams[:, 2, 3] > floor) & (tools[:, 2, 3] > floor) & (elbow > floor) & \
-            (wrist > floor)
+        links = arm_points(grid, arm_in_map, tools, model)
+        keep &= (cams[:, 2, 3] > floor) & (tools[:, 2, 3] > floor) & \
+            (links[:, 1, 2] > floor) & (links[:, 2, 2] > floor)
+    if table is not None:  # every link point over the table clears its top
+        keep &= _clear_of(table, arm_points(grid, arm_in_map, tools, model, 6), link_radius)
+        if path_from is not None:  # and so does the straight joint move from `path_from`
+            start = np.asarray(path_from, dtype=np.float64)
+            idx = np.flatnonzero(keep)
+            for t in np.linspace(0.0, 1.0, 9)[1:-1]:
+                qs = start + t * (grid[idx] - start)
+                ts = arm_in_map @ forward_batch(qs, model)
+                ok = _clear_of(table, arm_points(qs, arm_in_map, ts, model, 6), link_radius)
+                keep[idx[~ok]] = False
+                idx = idx[ok]
     if not keep.any():
         return []
     q, cams, dirs = grid[keep], cams[keep], -look[keep] / dist[keep, None]
@@ -159,3 +173,36 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
         chosen.remove(nearest)
         order.append(nearest)
     return [View(tuple(float(v) for v in q[i]), cams[i]) for i in order]
+
+
+def arm_points(q: F, arm_in_map: F, tools: F, model: ArmModel, per_segment: int = 1) -> F:
+    """Points (N, M, 3, map) along the arm for joints q (N, 5): the shoulder, the elbow,
+    the wrist and the tool point, with `per_segment` - 1 more between each pair. Joint 1
+    turns the arm's plane; q2 and q2 + q3 are the upper arm's and forearm's elevations
+    (docs/API.md)."""
+    l1, l2 = model.segment_lengths[:2]
+    d = np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], 1)
+
+    def link(length: float, elevation: F) -> F:
+        return np.concatenate([length * np.cos(elevation)[:, None] * d,
+                               (length * np.sin(elevation))[:, None]], 1)
+
+    shoulder = np.zeros((len(q), 3))
+    elbow = link(l1, q[:, 1])
+    wrist = elbow + link(l2, q[:, 1] + q[:, 2])
+    tip = (np.linalg.inv(arm_in_map)[None] @ tools)[:, :3, 3]
+    joints = [shoulder, elbow, wrist, tip]
+    pts = [joints[0][:, None]]
+    for a, b in zip(joints, joints[1:], strict=False):
+        t = np.linspace(0.0, 1.0, per_segment + 1)[1:]
+        pts.append(a[:, None] + t[None, :, None] * (b - a)[:, None])
+    local = np.concatenate(pts, 1)
+    return local @ arm_in_map[:3, :3].T + arm_in_map[:3, 3]
+
+
+def _clear_of(table: object, points: F, margin: float) -> NDArray[np.bool_]:
+    """(N,) whether none of the points (N, M, 3, map) over the table (its footprint grown
+    by `margin`) is less than `margin` above its top."""
+    over = (np.abs(points[..., 0] - table.center[0]) < table.size[0] / 2 + margin) & \
+        (np.abs(points[..., 1] - table.center[1]) < table.size[1] / 2 + margin)
+    return ~(over & (points[..., 2] < table.center[2] + margin)).any(axis=1)

@@ -107,6 +107,7 @@ class Orbit(Stage):
                        for a in s.orbit_stances]
         per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
         images: list = []
+        yield from _move(self, s.home, "home before the orbit")
         for k, stance in enumerate(stances):
             if self.port.has_base() and not _arrived(_pose(self), stance):
                 self.say(f"round {rnd + 1}: to stance {k + 1}/{len(stances)}",
@@ -117,11 +118,12 @@ class Orbit(Stage):
             arm_in_map = _arm_in_map(self, base)
             views = geo.views_in_reach(target, arm_in_map, s.tool_from_camera, s.arm_model,
                                        per_stance, (s.orbit_min_distance, s.orbit_distance),
-                                       floor=float(target[2]) + s.orbit_floor)
+                                       floor=float(target[2]) + s.orbit_floor,
+                                       table=s.table_footprint, path_from=s.home)
             for i, view in enumerate(views):
                 self.say(f"round {rnd + 1}, stance {k + 1}/{len(stances)}: view {i + 1}/"
                          f"{len(views)}", (k + i / max(len(views), 1)) / len(stances))
-                if i > 0:  # via home: straight joint moves from home stay clear of the scene
+                if i > 0:  # via home: the straight joint moves from home were checked clear
                     yield from _move(self, s.home, "between orbit views")
                 out = yield self.port.arm_move(view.joints, s.move_timeout)
                 if not out.ok:
