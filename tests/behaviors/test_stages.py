@@ -216,3 +216,46 @@ def test_stop_pose_chosen_with_the_grasp_around_a_known_table():
     outside_y = abs(eta[1] - 0.0) - 0.4 - 0.30
     assert max(outside_x, outside_y) >= 0.0  # the base disc (0.30 m) is off the table
     assert grasps and np.linalg.norm(grasps[0].pose[:3, 3] - at) < 0.1
+
+
+def test_orbit_flies_views_and_takes_images(hub, arm, settings, tick, tmp_path):
+    """The orbit with a real camera node (VideoCapture on an image sequence) on the same
+    Zenoh network: each view is flown by the arm node, one image per view, tagged with
+    the camera pose of the joints reached."""
+    import dataclasses
+    import uuid
+
+    import cv2
+
+    from app.gate import Gate
+    from app.robot_io import RobotIO
+    from behaviors.stage import Context
+    from hardware.camera.keys import Intrinsics
+    from hardware.camera.node import CameraNode, VideoSource
+
+    for i in range(2):
+        cv2.imwrite(str(tmp_path / f"f_{i:03d}.png"), np.full((48, 64, 3), 60 * i, np.uint8))
+    camera = CameraNode(VideoSource(str(tmp_path / "f_%03d.png")),
+                        Intrinsics(64, 48, 60.0, 60.0, 31.5, 23.5), hub[0], arm.robot)
+    camera.start()
+    gate = Gate(("arm",))
+    gate.set_health("arm", True)
+    io = RobotIO(hub[0], arm.robot, settings.arm_model, gate, base=False, camera=True)
+    try:
+        from app.harness import wait_until
+
+        wait_until(lambda: io.arm_state() is not None, 10.0, "arm state")
+        quick = dataclasses.replace(settings, orbit_views_per_stance=3, min_views=3)
+        ctx = Context(io, quick, f"/orbit_{uuid.uuid4().hex[:6]}")
+        put(ctx, target=np.array([0.32, 0.0, 0.08]), pose=(0.0, 0.0, 0.0), orbit_round=0)
+        orbit = st.Orbit(ctx)
+        assert tick(orbit, timeout=120.0) == Status.SUCCESS, read(ctx, "failure")
+        images = read(ctx, "images")
+        assert len(images) == 3 and read(ctx, "orbit_round") == 1
+        for _, frame, cam in images:
+            assert frame.image.shape == (48, 64, 3)
+            look = np.array([0.32, 0.0, 0.08]) - cam[:3, 3]
+            assert look @ cam[:3, 2] / np.linalg.norm(look) > np.cos(np.radians(10))
+    finally:
+        io.close()
+        camera.close()
