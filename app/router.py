@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import logging
-import signal
-import threading
 from pathlib import Path
 
 import zenoh
@@ -58,18 +56,18 @@ def listen_endpoints(cfg: zenoh.Config) -> list[str]:
     return [str(e) for e in eps or []]
 
 
-def serve(path: str | Path, stop: threading.Event | None = None) -> int:
+def serve(path: str | Path) -> int:
+    """Run the router until SIGTERM / SIGINT; prints its listen endpoints first."""
+    from hardware.nodekit.runtime import open_session, wait_for_signal
+
     cfg = load_router_config(path)
-    session = zenoh.open(cfg)
+    session = open_session(cfg, "app router")
+    if session is None:
+        return 1
     for ep in listen_endpoints(cfg) or ["(default endpoint)"]:
         print(ep, flush=True)
     log.info("router serving with access control")
-    stop = stop or threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait()
-    except KeyboardInterrupt:
-        pass
+    wait_for_signal()
     session.close()
     return 0
 

@@ -6,13 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 
-import zenoh
-
+from hardware.nodekit.runtime import open_session, wait_for_signal
 from hardware.nodekit.zenoh_config import (
     ZenohConfigError,
     add_arguments,
@@ -40,20 +37,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ZenohConfigError, ValueError, CameraError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    try:
-        session = zenoh.open(cfg)
-    except zenoh.ZError as exc:
-        print(f"error: zenoh: {exc}", file=sys.stderr)
+    session = open_session(cfg, "hardware.camera")
+    if session is None:
         return 1
     node = CameraNode(source, intr, session, args.robot)
     node.start()
     print(json.dumps({"serving": node.keys.capture}), flush=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait()
-    except KeyboardInterrupt:
-        pass
+    wait_for_signal()
     node.close()
     source.close()
     session.close()
