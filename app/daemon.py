@@ -399,11 +399,8 @@ class Daemon:
         self._check_health()
         a = self.active
         if a is not None:
-            pose, cov = self._pose()
-            a.inputs.write(pose=pose, pose_cov=cov, estop=self.gate.engaged,
-                           drivers_ok=not self.gate.down())
             try:
-                a.tree.tick()
+                a.tree.tick(pre_tick_handler=lambda _tree: self._pre_tick(a))
             except Exception as exc:  # noqa: BLE001 - a bug must not stop the tick thread
                 log.exception("the tree raised", extra={"task": a.task})
                 self._finish("aborted", "internal_error", f"{type(exc).__name__}: {exc}")
@@ -423,6 +420,13 @@ class Daemon:
             else:
                 self._publish_status()
         self._publish_periodic(now)
+
+    def _pre_tick(self, a: Active) -> None:
+        """The blackboard inputs of this tick (tick thread): the base's pose in map, the
+        latched e-stop, the drivers' health (the queue was drained just before)."""
+        pose, cov = self._pose()
+        a.inputs.write(pose=pose, pose_cov=cov, estop=self.gate.engaged,
+                       drivers_ok=not self.gate.down())
 
     def _why_failed(self, a: Active) -> tuple[str, str]:
         if self.gate.engaged:
