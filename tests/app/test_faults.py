@@ -155,3 +155,23 @@ def test_base_driver_killed_mid_task_stops_the_arm(tmp_path):
         assert not ok and reply["error"] == "driver_down"
     finally:
         robot.close()
+
+
+def test_arm_device_lost_mid_task(tmp_path):
+    """The arm's device goes away under a running node (the emulator process killed: the
+    serial link is gone): the node reports the device error or stops publishing, the
+    task aborts driver_down and new tasks are rejected."""
+    robot = RobotUnderTest(tmp_path)
+    try:
+        ok, reply = robot.pick("lost-1")
+        task = reply["task"]
+        robot.wait_stage(task, "approach")
+        robot.arm.emulator.kill()
+        final = robot.wait_final(task, 20.0)
+        assert final["state"] == "aborted" and final["error"] == "driver_down"
+        state = robot.wait_mode("fault", 20.0)
+        assert state["drivers"]["arm"] is False
+        ok, reply = robot.pick("lost-2")
+        assert not ok and reply["error"] == "driver_down"
+    finally:
+        robot.close()
