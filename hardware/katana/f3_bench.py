@@ -2,10 +2,12 @@
 
 - ``stance``: choose the base stop pose η for one object on the table from 10 drive starts
   (the EKF's predicted covariance per start and η), timing the start-dependent part.
-- ``correct``: the re-correction after the drive on rendered wrist views (sim_stubs.scene,
-  depth standing in for the wrist camera's stereo) with known base errors of 1, 3 and 5 cm
-  (and as many degrees): hand error before/after, how many planned grasps stay feasible
-  without re-planning, refusals, seconds per step.
+- ``correct``: the re-correction after the drive on rendered wrist views (sim_stubs.scene)
+  with known base errors of 1, 3 and 5 cm (and as many degrees): hand error before/after,
+  how many planned grasps stay feasible without re-planning, refusals, seconds per step.
+  ``--source stereo`` (default): the partial cloud from the RGB views through
+  :func:`perception.reobserve.partial_cloud`, as on the robot; ``--source depth``: from
+  the rendered depth (the comparison).
 
 The simulated set-up (docs/f3.md §5): the map's z = 0 is the floor, the table top is at
 ``TABLE_HEIGHT``; the scene's world is the map lowered by it. Everything is composed here
@@ -41,6 +43,13 @@ MODEL_COVARIANCE = np.eye(3) * 0.002**2
 """The model's position error in map (2 mm per axis)."""
 PRIOR_COVARIANCE = np.diag([0.05**2, 0.05**2, math.radians(5.0) ** 2])
 """The base's covariance on arrival in the re-correction benchmark (5 cm, 5°)."""
+ROI_RADIUS = 0.15
+"""m, the region of interest around the model's centre for the re-observation: the object
+plus the largest base error benchmarked (5 cm / 5° moves it by up to ≈ 8 cm)."""
+FK_NOISE = (0.0005, math.radians(0.1))
+"""Each wrist view's own arm error in the stereo path (1σ m, rad): the views' poses differ
+from the truth by the base's common error and by this."""
+SOURCES = ("stereo", "depth")
 
 
 def table_top():
@@ -106,6 +115,35 @@ def wrist_views(
     return look_at(eye, target)
 
 
+def observe_stereo(
+    scene,
+    cams_est: F,
+    eta_true: F,
+    eta_est: F,
+    roi_centre: F,
+    fk_noise: tuple[float, float],
+    rng: np.random.Generator,
+):
+    """Partial cloud (map as the robot believes it) from RGB views planned at ``eta_est``
+    while the base truly stands at ``eta_true``; each view's believed pose also carries
+    its own arm error (``fk_noise``: 1σ m, rad). Returns the PartialCloud, or the
+    ReobserveError when the views cannot give one."""
+    from perception.cloud import Roi
+    from perception.geometry import perturb_poses
+    from perception.reobserve import ReobserveError, partial_cloud
+
+    moved = planar_pose(*eta_true) @ np.linalg.inv(planar_pose(*eta_est))
+    lower = np.eye(4)
+    lower[2, 3] = -TABLE_HEIGHT
+    true_cams = perturb_poses(cams_est, fk_noise[0], fk_noise[1], rng)
+    images = [scene.render(lower @ moved @ cam) for cam in true_cams]
+    try:
+        return partial_cloud(images, scene.intrinsics, cams_est,
+                             Roi(tuple(float(v) for v in roi_centre), ROI_RADIUS), TABLE_HEIGHT)
+    except ReobserveError as exc:
+        return exc
+
+
 def observe(
     scene,
     cams_est: F,
@@ -154,6 +192,7 @@ class Trial:
     replan: bool
     seconds_register: float
     seconds_recheck: float
+    seconds_observe: float = 0.0
 
 
 def correction_trial(
@@ -166,6 +205,8 @@ def correction_trial(
     views: int,
     depth_noise: float,
     rng: np.random.Generator,
+    source: str = "depth",
+    spread: float = math.radians(100.0),
 ) -> Trial:
     """One drive: the base stops at nominal ⊕ error while believing it is at nominal."""
     from grasp.recheck import recheck_grasp
@@ -177,14 +218,24 @@ def correction_trial(
     eta_true = eta_est + error
     mount = nominal.base_from_arm
     centre = model.points.mean(axis=0)
-    cams = wrist_views(nominal, centre, views)
-    cloud = observe(scene, cams, eta_true, eta_est, centre, depth_noise, rng)
+    cams = wrist_views(nominal, centre, views, spread=spread)
     before = hand_error(grasp, eta_est, eta_true, mount)
+    t_obs = time.perf_counter()
+    if source == "stereo":
+        seen = observe_stereo(scene, cams, eta_true, eta_est, centre, FK_NOISE, rng)
+        if isinstance(seen, Exception):
+            return Trial(*_err(error), *before, math.nan, math.nan, f"cloud:{seen.reason}",
+                         True, 0.0, 0.0, time.perf_counter() - t_obs)
+        cloud, observe_s = seen.cloud.points, seen.timing["total_s"]
+    else:
+        cloud = observe(scene, cams, eta_true, eta_est, centre, depth_noise, rng)
+        observe_s = 0.0
     t0 = time.perf_counter()
     reg = register(cloud, model)
     t1 = time.perf_counter()
     if not reg.ok:
-        return Trial(*_err(error), *before, math.nan, math.nan, reg.reason, True, t1 - t0, 0.0)
+        return Trial(*_err(error), *before, math.nan, math.nan, reg.reason, True, t1 - t0, 0.0,
+                     observe_s)
     m = ekf_measurement(reg, eta_est, MODEL_COVARIANCE)
     ekf = BasePoseEKF(*fuse_base_pose(eta_est, PRIOR_COVARIANCE, m))
     corrected = Stance(ekf.mean, mount, ekf.covariance, MODEL_COVARIANCE)
@@ -192,7 +243,7 @@ def correction_trial(
                           planned_f3)
     t2 = time.perf_counter()
     after = hand_error(grasp, ekf.mean, eta_true, mount)
-    return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1)
+    return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1, observe_s)
 
 
 def _err(error: F) -> tuple[float, float]:
@@ -215,7 +266,14 @@ def bench_correct(
     obj: str = "box",
     depth_noise: float = 0.0003,
     seed: int = 0,
+    source: str = "stereo",
+    spread: float = math.radians(100.0),
 ) -> list[dict]:
+    """Rows of the re-correction table per base error (see the module docstring). The
+    stereo source renders 640 × 480 textured views (the wrist camera), the depth source
+    320 × 240 depth of the untextured scene."""
+    if source not in SOURCES:
+        raise ValueError(f"unknown source '{source}' (one of {', '.join(SOURCES)})")
     from perception.geometry import CameraIntrinsics
     from sim_stubs.scene import Scene, SceneConfig
 
@@ -229,9 +287,13 @@ def bench_correct(
     if not planned.grasps:
         raise RuntimeError(f"no grasp at the nominal stance: {planned.reason}")
     grasp = planned.grasps[0]
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)  # the base errors: the same for both sources
+    noise = np.random.default_rng(seed + 1)  # depth noise, arm errors of the views
     rows = []
-    with Scene(SceneConfig(mesh, textured=False), CameraIntrinsics.default(320, 240)) as scene:
+    stereo = source == "stereo"
+    config = SceneConfig(mesh, textured=stereo, texture_size=1024, seed=seed)
+    camera = CameraIntrinsics.default(640, 480) if stereo else CameraIntrinsics.default(320, 240)
+    with Scene(config, camera) as scene:
         for level in levels:
             out = []
             for _ in range(trials):
@@ -248,7 +310,9 @@ def bench_correct(
                         error,
                         views,
                         depth_noise,
-                        rng,
+                        noise,
+                        source,
+                        spread,
                     )
                 )
             rows.append(_summary(level, out))
@@ -276,6 +340,7 @@ def _summary(level: float, out: list[Trial]) -> dict:
         "after_deg": med([math.degrees(t.after_rad) for t in used]),
         "within_5mm_2deg": len(good) / len(out),
         "feasible_without_replan": sum(not t.replan for t in used) / len(out),
+        "observe_s": med([t.seconds_observe for t in out]),
         "register_s": med([t.seconds_register for t in out]),
         "recheck_s": med([t.seconds_recheck for t in used]),
     }
@@ -354,6 +419,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--levels", default=(0.01, 0.03, 0.05), type=float_list(3, "--levels"),
                         help="correct: three base errors (m; as many degrees × 100 of yaw)")
     parser.add_argument("--object", default="box")
+    parser.add_argument("--source", choices=SOURCES, default="stereo",
+                        help="correct: the partial cloud from the RGB views (stereo, as on "
+                             "the robot) or from rendered depth (the comparison)")
+    parser.add_argument("--spread", type=float, default=100.0,
+                        help="correct: the wrist views' azimuth spread (degrees)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--start-sigma", default=(0.01, math.radians(1.0)),
                         type=float_list(2, "--start-sigma"),
@@ -381,7 +451,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                       f"{_describe(c['best'], len(c['runner_ups']))}{tag}")
         return 0
     try:
-        rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed)
+        rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed,
+                             source=args.source, spread=math.radians(args.spread))
     except (RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -390,15 +461,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(
         "| base error | trials | hand error before | after (median / max) | within 5 mm & 2° "
-        "| feasible w/o re-plan | refused | register s | re-check s |"
+        "| feasible w/o re-plan | refused | cloud s | register s | re-check s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['base_error_m'] * 100:.0f} cm / {r['base_error_deg']:.0f}° | {r['trials']} | "
             f"{r['before_mm']:.1f} mm, {r['before_deg']:.1f}° | {r['after_mm']:.2f} / "
             f"{r['after_max_mm']:.2f} mm, {r['after_deg']:.2f}° | {r['within_5mm_2deg']:.0%} | "
-            f"{r['feasible_without_replan']:.0%} | {_refusals(r)} | {r['register_s']:.3f} | "
+            f"{r['feasible_without_replan']:.0%} | {_refusals(r)} | {r['observe_s']:.2f} | "
+            f"{r['register_s']:.3f} | "
             f"{r['recheck_s']:.3f} |"
         )
     return 0

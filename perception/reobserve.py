@@ -1,0 +1,206 @@
+"""The re-observation cloud: an oriented partial cloud of the object from 2–6 wrist RGB
+views taken after the base's drive, for the re-correction (:func:`perception.register.register`).
+
+Frames and units: metres; poses are ``world_from_camera`` (4×4, OpenCV camera axes) in the
+map *as the robot believes it* — the arm's forward kinematics composed with the base pose
+the EKF estimates — so every view carries the base's error as one common offset. The
+cloud is expressed in that same believed map; the registration to the model then measures
+the offset. The table top is the horizontal plane z = ``table_z`` of the map.
+
+Perception's own stages, run over the few views (docs/perception.md, "Re-observation"):
+features, matching and triangulation with the given poses (:func:`perception.sfm.reconstruct`,
+without bundle adjustment: with a handful of views on a short arc the similarity that
+brings refined poses back onto the given ones is ill-conditioned and moved the cloud by
+2–4 mm; the views' relative poses come from the arm and are good), SGBM on the view pairs
+inside the region of interest (:func:`perception.dense.densify`), multi-view consistency
+(:func:`perception.fusion.fuse`), clean-up with the known table plane
+(:func:`perception.cloud.clean_cloud`), PCA normals (:func:`perception.fusion.surface_normals`)
+and the coverage estimate (:func:`perception.coverage.coverage`).
+
+Refusals raise :class:`ReobserveError` with ``reason`` one of :data:`REASONS`; malformed
+input raises :class:`perception.geometry.InputError`. Pure: numpy/OpenCV/pycolmap/Open3D
+over arrays; no devices, no network.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from grasp.cloud import OrientedCloud
+from perception.cloud import CleanupError, CleanupOptions, Roi, clean_cloud
+from perception.coverage import coverage
+from perception.dense import DenseOptions, densify
+from perception.fusion import FusionOptions, fuse, surface_normals
+from perception.geometry import CameraIntrinsics, InputError, as_pose, invert_pose
+from perception.sfm import MIN_IMAGES, ReconstructionError, SfmOptions, reconstruct
+
+Array = NDArray[np.float64]
+
+MIN_VIEWS, MAX_VIEWS = 2, 6
+"""The wrist views a re-observation takes (the sparse stage itself needs ``MIN_IMAGES``)."""
+
+REASONS = ("too-few-views", "textureless", "no-overlap", "not-covered")
+"""Why the views cannot give a partial cloud: too few views for the sparse stage, "too
+little texture", "views do not overlap", "object not covered"."""
+
+
+class ReobserveError(ReconstructionError):
+    """The views cannot give a partial cloud; ``reason`` is one of :data:`REASONS` and the
+    message says it for a person (it starts with the reason's words)."""
+
+
+@dataclass(frozen=True)
+class ReobserveOptions:
+    """Settings of the stages (see the module docstring) and the refusal rules: at least
+    ``min_object_features`` sparse features on the object (inside the ROI, more than
+    ``object_height`` m above the table), ``min_points`` object points after clean-up, the
+    ROI's centre in front of and inside at least ``min_looking`` of the views."""
+
+    sfm: SfmOptions = field(default_factory=lambda: SfmOptions(refine_poses=False))
+    dense: DenseOptions = field(default_factory=DenseOptions)
+    fusion: FusionOptions = field(default_factory=FusionOptions)
+    cleanup: CleanupOptions = field(default_factory=CleanupOptions)
+    min_object_features: int = 20
+    object_height: float = 0.005
+    min_points: int = 300
+    min_looking: float = 0.5
+    normals: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class PartialCloud:
+    """The object's partial oriented cloud in the believed map (m, outward unit normals).
+
+    ``coverage``: the filled share (0…1) of the object's outline in the given views (the
+    model points' cells against the outline of them and their feet on the table; median
+    over the views), i.e. how much of what the views frame of the object the cloud holds.
+    ``object_features``: sparse features on the object; ``counts``: points after each
+    stage; ``timing``: wall seconds per stage and ``total_s``."""
+
+    cloud: OrientedCloud
+    coverage: float
+    object_features: int
+    counts: dict[str, int]
+    timing: dict[str, float]
+
+    def to_json(self) -> dict:
+        return {"points": len(self.cloud), "coverage": self.coverage,
+                "object_features": self.object_features, "counts": self.counts,
+                "timing": self.timing}
+
+
+def _check(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics, poses: ArrayLike,
+           roi: Roi, table_z: float) -> Array:
+    if not isinstance(camera, CameraIntrinsics):
+        raise InputError("camera must be a perception.geometry.CameraIntrinsics")
+    if not isinstance(roi, Roi):
+        raise InputError("roi must be a perception.cloud.Roi (centre m, radius m, map)")
+    if not (isinstance(table_z, (int, float)) and not isinstance(table_z, bool)
+            and math.isfinite(table_z)):
+        raise InputError(f"table_z must be a finite height (m), got {table_z!r}")
+    n = len(images)
+    if not MIN_VIEWS <= n <= MAX_VIEWS:
+        raise InputError(f"a re-observation takes {MIN_VIEWS}–{MAX_VIEWS} views, got {n}")
+    try:
+        stack = np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("poses must be numeric (V,4,4) world_from_camera matrices") from None
+    if stack.ndim != 3 or stack.shape[1:] != (4, 4):
+        raise InputError(f"poses must be (V,4,4) world_from_camera, got shape {stack.shape}")
+    if len(stack) != n:
+        raise InputError(f"{n} images but {len(stack)} poses: one pose per view")
+    for i, pose in enumerate(stack):
+        as_pose(pose, f"pose of view {i}")
+    for i, image in enumerate(images):
+        image = np.asarray(image)
+        if image.shape != (camera.height, camera.width, 3) or image.dtype != np.uint8:
+            raise InputError(f"view {i} is {image.shape} {image.dtype}, expected "
+                             f"{camera.height}×{camera.width}×3 uint8 RGB")
+    return stack
+
+
+def _looking(poses: Array, camera: CameraIntrinsics, centre: Array) -> float:
+    """Share of the views with ``centre`` in front of the camera and inside the image."""
+    cam = np.stack([invert_pose(p)[:3, :3] @ centre + invert_pose(p)[:3, 3] for p in poses])
+    z = np.maximum(cam[:, 2], 1e-9)
+    u, v = camera.fx * cam[:, 0] / z + camera.cx, camera.fy * cam[:, 1] / z + camera.cy
+    inside = (cam[:, 2] > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
+    return float(inside.mean())
+
+
+def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
+                  poses: ArrayLike, roi: Roi, table_z: float,
+                  options: ReobserveOptions | None = None) -> PartialCloud:
+    """The object's oriented partial cloud (believed map, m) from 2–6 wrist RGB views.
+
+    ``images``: H×W×3 uint8 RGB, all of ``camera``'s size (OpenCV pinhole, no distortion).
+    ``poses``: (V,4,4) world_from_camera in the map as the robot believes it (arm FK ∘ the
+    EKF's base pose). ``roi``: where the object is expected (its model's centre, m, map)
+    and a radius that holds it plus the base's error. ``table_z``: the table top's height
+    in the map (m). Raises :class:`ReobserveError` (``reason`` in :data:`REASONS`) when the
+    views cannot give a cloud, :class:`InputError` for malformed input.
+    """
+    opt = options or ReobserveOptions()
+    stack = _check(images, camera, poses, roi, table_z)
+    start = time.perf_counter()
+    timing: dict[str, float] = {}
+    if len(stack) < MIN_IMAGES:
+        raise ReobserveError("too-few-views", f"too few views: {len(stack)} (the sparse stage "
+                             f"triangulates from at least {MIN_IMAGES})")
+    centre = np.asarray(roi.centre, dtype=np.float64)
+    if _looking(stack, camera, centre) < opt.min_looking:
+        raise ReobserveError("not-covered", "object not covered: the views do not look at the "
+                             "region of interest")
+    images = [np.ascontiguousarray(image) for image in images]
+    names = [f"view_{i}" for i in range(len(images))]
+    try:
+        sparse = reconstruct(images, names, camera, stack, opt.sfm)
+    except ReconstructionError as exc:
+        reason = "no-overlap" if exc.reason == "no-overlap" else exc.reason
+        raise ReobserveError(reason, str(exc).replace("images do not", "views do not")
+                             ) from None
+    timing.update(sparse.timing)
+    timing["sfm_s"] = time.perf_counter() - start
+    plane = (0.0, 0.0, 1.0, -float(table_z))
+    on_object = np.linalg.norm(sparse.points - centre, axis=1) <= roi.radius
+    on_object &= sparse.points[:, 2] > table_z + opt.object_height
+    features = int(on_object.sum())
+    if features < opt.min_object_features:
+        raise ReobserveError("textureless", f"too little texture on the object: only "
+                             f"{features} features on it in the views (at least "
+                             f"{opt.min_object_features} needed)")
+    t = time.perf_counter()
+    dense = densify(sparse, images, opt.dense, None, (centre, roi.radius))
+    timing["dense_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fused = fuse(dense, sparse.poses, camera.matrix, camera.width, camera.height, opt.fusion)
+    timing["fusion_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    try:
+        cleaned = clean_cloud(fused.points, fused.normals, roi, opt.cleanup, plane)
+    except CleanupError as exc:
+        raise ReobserveError("not-covered", f"object not covered: {exc}") from None
+    timing["cleanup_s"] = time.perf_counter() - t
+    counts = {"sparse": len(sparse.points), "dense": len(dense.points),
+              **{f"fused_{k}": v for k, v in fused.counts.items()},
+              **{f"cleanup_{k}": v for k, v in cleaned.counts.items()}}
+    if len(cleaned.cloud) < opt.min_points:
+        raise ReobserveError("not-covered", f"object not covered: only {len(cleaned.cloud)} "
+                             f"object points (at least {opt.min_points} needed)")
+    t = time.perf_counter()
+    normals = (surface_normals(cleaned.cloud.points, cleaned.cloud.normals, fused, opt.fusion)
+               if opt.normals else cleaned.cloud.normals)
+    cloud = OrientedCloud(cleaned.cloud.points, normals)
+    timing["normals_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    covered = coverage(cloud.points, cloud.normals, stack, camera.matrix, camera.width,
+                       camera.height, views=len(stack), table=cleaned.table or plane)
+    timing["coverage_s"] = time.perf_counter() - t
+    timing["total_s"] = time.perf_counter() - start
+    return PartialCloud(cloud, covered, features, counts, timing)
