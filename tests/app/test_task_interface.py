@@ -142,6 +142,7 @@ def test_estop_latches_aborts_and_releases(idle):
     idle.wait_mode("idle")
     ok, reply = idle.pick("after-release")
     assert ok
+    idle.wait_stage(reply["task"], "approach")  # the arm moves again after the release
     idle.client.cancel(reply["task"])
 
 
