@@ -101,7 +101,7 @@ def same_grasp(a: F, b: F, distance: float = 0.01, angle: float = math.radians(1
 def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model: ArmModel,
                    count: int, distance: tuple[float, float] = (0.12, 0.35),
                    max_off_axis: float = math.radians(8.0), steps: int = 13,
-                   floor: float | None = None, clearance: float = 0.12,
+                   floor: float | None = None, clearance: float = 0.11,
                    table: object = None, link_radius: float = 0.06,
                    path_from: ArrayLike | None = None) -> list[View]:
     """Up to `count` camera views of `target` (map) that the arm really takes from where
@@ -110,13 +110,14 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     The joint space is sampled on a grid (q1 within ±0.35 rad of the target's bearing,
     q2…q4 over their ranges in `steps` steps, four wrist rolls); forward kinematics gives
     each camera pose; those looking within `max_off_axis` rad of the target from a
-    distance in `distance` m, with the tool point at least `clearance` m from the target
-    and camera, tool point, elbow and wrist above `floor` z in map (if given; the arm in
+    distance in `distance` m, with the hand (tool point and fingertips, `hand_points`; the
+    fingertips reach 0.10 m ahead of the wrist camera) at least `clearance` m from the
+    target, also along the move from `path_from` if given, and camera, tool point, elbow and wrist above `floor` z in map (if given; the arm in
     the ROS convention: elevations q2 and q2 + q3), are candidates; then
     with a known `table` (behaviors.work.TableSpec) no point of the upper arm, forearm or
     hand within `link_radius` m of the table's top where it is over the table, also
-    along the straight joint-space line from `path_from` (e.g. home) if given — an
-    approximation: the Katana's `move` drives each motor at its own speed; then
+    along the Katana's move from `path_from` (e.g. home) if given (`move_at`: each
+    motor at its own speed); then
     farthest-point sampling on the viewing directions picks `count` of them, the first
     the most frontal; they are returned in a chain of short joint moves (each the one
     nearest the last, largest joint change), so the hand does not sweep across the scene."""
@@ -137,7 +138,14 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     dist = np.linalg.norm(look, axis=1)
     cos = np.einsum("ij,ij->i", look, cams[:, :3, 2]) / np.maximum(dist, 1e-9)
     keep = (cos >= math.cos(max_off_axis)) & (dist >= distance[0]) & (dist <= distance[1])
-    keep &= np.linalg.norm(tools[:, :3, 3] - target, axis=1) >= clearance
+    keep &= _hand_distance(tools, target) >= clearance
+    if path_from is not None:  # the hand stays clear of the object on the way from home
+        start, idx = np.asarray(path_from, dtype=np.float64), np.flatnonzero(keep)
+        for f in PATH_FRACTIONS:
+            ts = arm_in_map @ forward_batch(move_at(start, grid[idx], model, f), model)
+            ok = _hand_distance(ts, target) >= clearance
+            keep[idx[~ok]] = False
+            idx = idx[ok]
     if floor is not None:  # camera, tool point, elbow and wrist above the floor
         links = arm_points(grid, arm_in_map, tools, model)
         keep &= (cams[:, 2, 3] > floor) & (tools[:, 2, 3] > floor) & \
@@ -147,8 +155,8 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
         if path_from is not None:  # and so does the straight joint move from `path_from`
             start = np.asarray(path_from, dtype=np.float64)
             idx = np.flatnonzero(keep)
-            for t in np.linspace(0.0, 1.0, 9)[1:-1]:
-                qs = start + t * (grid[idx] - start)
+            for f in PATH_FRACTIONS:
+                qs = move_at(start, grid[idx], model, f)
                 ts = arm_in_map @ forward_batch(qs, model)
                 ok = _clear_of(table, arm_points(qs, arm_in_map, ts, model, 6), link_radius)
                 keep[idx[~ok]] = False
@@ -173,6 +181,37 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
         chosen.remove(nearest)
         order.append(nearest)
     return [View(tuple(float(v) for v in q[i]), cams[i]) for i in order]
+
+
+HAND_REACH = 0.03  # m: the pads' far ends beyond the tool point, along the approach
+HAND_SPAN = 0.035  # m: the open fingers' outer faces from the approach axis
+
+
+PATH_FRACTIONS = np.linspace(0.0, 1.0, 13)[1:-1]  # instants of a move that are checked
+
+
+def move_at(start: ArrayLike, goals: F, model: ArmModel, fraction: float) -> F:
+    """Joints (N, 5) at `fraction` of the duration of the Katana's `move` from `start` to
+    each of `goals` (N, 5): every motor runs at its own speed limit
+    (`model.joint_velocity_limit`) and stops at its target, so the path is a polyline in
+    joint space, not the straight line."""
+    start = np.asarray(start, dtype=np.float64)
+    delta = np.asarray(goals, dtype=np.float64) - start
+    v = np.asarray(model.joint_velocity_limit, dtype=np.float64)
+    duration = np.max(np.abs(delta) / v, axis=1, keepdims=True)
+    return start + np.sign(delta) * np.minimum(fraction * duration * v, np.abs(delta))
+
+
+def hand_points(tools: F) -> F:
+    """(N, 5, 3) points of the hand for tool poses (N, 4, 4): the tool point and the open
+    fingers' tips and roots on both sides."""
+    local = np.array([[0.0, 0.0, 0.0, 1.0]] + [[sx, 0.0, z, 1.0] for z in (HAND_REACH, 0.0)
+                                              for sx in (-HAND_SPAN, HAND_SPAN)])
+    return np.einsum("nij,kj->nki", tools, local)[..., :3]
+
+
+def _hand_distance(tools: F, target: F) -> NDArray[np.float64]:
+    return np.linalg.norm(hand_points(tools) - target, axis=2).min(axis=1)
 
 
 def arm_points(q: F, arm_in_map: F, tools: F, model: ArmModel, per_segment: int = 1) -> F:

@@ -17,7 +17,14 @@ from . import geometry as geo
 from .pending import Outcome, ProcessJob
 from .stage import Script, Stage
 from .task import PickTask
-from .work import PlannedGrasp, StanceSpec, build_cloud, plan_grasps, plan_with_stance
+from .work import (
+    PlannedGrasp,
+    StanceSpec,
+    build_cloud,
+    drive_route,
+    plan_grasps,
+    plan_with_stance,
+)
 
 R, W = Access.READ, Access.WRITE
 
@@ -37,6 +44,19 @@ def _arrived(here: tuple[float, float, float], stance: tuple[float, float, float
     """Whether the base at `here` already stands at `stance` (within m, rad)."""
     return math.hypot(stance[0] - here[0], stance[1] - here[1]) < distance and \
         abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < angle
+
+
+def _drive(stage: Stage, goal: tuple[float, float, float], timeout: float, what: str
+           ) -> Script:
+    """Drive the base to `goal` (map) in straight lines around the known table
+    (`work.drive_route`); StageFailed drive_failed if a leg does not succeed."""
+    route = drive_route(_pose(stage), goal, stage.settings.table_footprint)
+    for i, pose in enumerate(route):
+        if len(route) > 1:
+            stage.say(f"{what}: leg {i + 1}/{len(route)} to ({pose[0]:.2f}, {pose[1]:.2f})",
+                      i / len(route))
+        out = yield stage.port.base_goto(pose, timeout)
+        stage.require(out, "drive_failed", what)
 
 
 def _move(stage: Stage, joints, what: str) -> Script:
@@ -110,10 +130,11 @@ class Orbit(Stage):
         yield from _move(self, s.home, "home before the orbit")
         for k, stance in enumerate(stances):
             if self.port.has_base() and not _arrived(_pose(self), stance):
+                if k > 0:  # the arm is still at the last view: fold it before driving
+                    yield from _move(self, s.home, "fold before the next stance")
                 self.say(f"round {rnd + 1}: to stance {k + 1}/{len(stances)}",
                          k / len(stances))
-                out = yield self.port.base_goto(stance, s.timeouts["drive"])
-                self.require(out, "drive_failed", f"orbit stance {k + 1}")
+                yield from _drive(self, stance, s.timeouts["drive"], f"orbit stance {k + 1}")
             base = _pose(self)
             arm_in_map = _arm_in_map(self, base)
             views = geo.views_in_reach(target, arm_in_map, s.tool_from_camera, s.arm_model,
@@ -263,8 +284,7 @@ class DriveBase(Stage):
         if _arrived(_pose(self), stance):
             self.say("already at the stance", 1.0)
             return
-        out = yield self.port.base_goto(stance, self.settings.timeouts["drive"])
-        self.require(out, "drive_failed", "drive to the stance")
+        yield from _drive(self, stance, self.settings.timeouts["drive"], "drive to the stance")
 
 
 class DriveToObserve(Stage):
@@ -290,18 +310,45 @@ class DriveToObserve(Stage):
 
 
 class Correct(Stage):
-    """Re-corrects the grasp for the base's pose error. Needs the F3/registration
-    modules; until they exist it says so and keeps the planned grasp."""
+    """Re-corrects the planned grasp for where the base really stopped, as far as the
+    robot knows it: the grasp was planned in the approach plane of the arm at the planned
+    stop pose; the base stands at its EKF pose now, so the grasp is fitted into the arm's
+    approach plane there and re-checked (`grasp.recheck.recheck_grasp`, docs/f3.md §3:
+    a tilt on the pads or a turn about the closing axis). When it no longer fits or has
+    no IK solution: `unreachable` (the tree re-plans from here). The registration of
+    fresh wrist views to the model (`perception.register`), which would also correct
+    the EKF's own error, is not wired: it needs a depth source on the camera's wire."""
 
     stage = "correct"
-    keys = {"grasp": R}
+    keys = {"grasp": W, "pose": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
             self.say("no base moved: nothing to re-correct", 1.0)
             return
-        self.say("re-correction not available yet (perception.register missing): "
-                 "using the planned grasp", 1.0)
+        from dataclasses import replace
+
+        from grasp.recheck import recheck_grasp
+        from grasp.uncertainty import Stance as F3Stance
+        from hardware.katana.kinematics import mount_pose
+        from hardware.katana.reach import KatanaReach
+
+        s = self.settings
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        here = _pose(self)
+        stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
+        rc = recheck_grasp(grasp.pose, stance,
+                           lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
+        if rc.replan:
+            raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
+        q = geo.solve(rc.pose, _arm_in_map(self), s.arm_model, grasp.joints)
+        if q is None:
+            raise self.fail("unreachable", "from where the base stopped the re-fitted "
+                            "grasp has no IK solution")
+        self.bb.set("grasp", replace(grasp, pose=rc.pose, joints=tuple(float(v) for v in q)))
+        self.say(f"grasp fitted to the arm at the base's pose (tilt "
+                 f"{math.degrees(rc.tilt):.1f}°, turn {math.degrees(rc.reaim):.1f}°); "
+                 "no view registration (perception.register) yet", 1.0)
         return
         yield
 
@@ -429,16 +476,31 @@ class Carry(Stage):
     to a stance beside the place position."""
 
     stage = "carry"
-    keys = {"task": R, "pose": R}
+    keys = {"task": R, "pose": R, "grasp": R, "target": R}
 
     def script(self) -> Script:
         s = self.settings
         task: PickTask = self.bb.get("task")
         yield from _move(self, s.home, "carry pose")
         if task.place is not None and self.port.has_base():
-            stance = stance_for(task.place, _pose(self), s.standoff)
-            out = yield self.port.base_goto(stance, s.timeouts["carry"])
-            self.require(out, "drive_failed", "drive to the place")
+            if _place_joints(self, task) is not None:
+                self.say("the place is within reach from here", 1.0)
+                return
+            stance = stance_around(task.place, _pose(self), s.standoff,
+                                   table=s.table_footprint)
+            yield from _drive(self, stance, s.timeouts["carry"], "drive to the place")
+
+
+def _place_joints(stage: Stage, task: PickTask) -> tuple[np.ndarray, np.ndarray] | None:
+    """Joints above the place and at it (the held grasp moved to the place), from where
+    the base stands; None when either is out of reach."""
+    s = stage.settings
+    grasp: PlannedGrasp = stage.bb.get("grasp")
+    at = geo.raised(geo.placed(grasp.pose, stage.bb.get("target"), task.place), 0.005)
+    arm = _arm_in_map(stage)
+    q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
+    q_at = geo.solve(at, arm, s.arm_model, grasp.joints)
+    return None if q_above is None or q_at is None else (q_above, q_at)
 
 
 class Place(Stage):
@@ -454,13 +516,10 @@ class Place(Stage):
         if task.place is None:
             self.say("no place given: holding the object", 1.0)
             return
-        grasp: PlannedGrasp = self.bb.get("grasp")
-        at = geo.raised(geo.placed(grasp.pose, self.bb.get("target"), task.place), 0.005)
-        arm = _arm_in_map(self)
-        q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
-        q_at = geo.solve(at, arm, s.arm_model, grasp.joints)
-        if q_above is None or q_at is None:
+        joints = _place_joints(self, task)
+        if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
+        q_above, q_at = joints
         yield from _move(self, q_above, "above the place")
         yield from _move(self, q_at, "place")
         out = yield self.port.arm_gripper(False, s.move_timeout)

@@ -4,6 +4,8 @@ and results are plain arrays and tuples (picklable). Frames: map (m, rad)."""
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -126,6 +128,39 @@ class TableSpec:
     size: tuple[float, float]
 
 
+def drive_clear(start: Sequence[float], goal: Sequence[float], table: TableSpec,
+                radius: float = 0.30, step: float = 0.01) -> bool:
+    """Whether the base driving straight from `start` to `goal` ((x, y, θ) map) keeps
+    base_link at least `radius` m (the disc its body sweeps turning in place) from the
+    table's footprint."""
+    a, b = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
+    n = max(2, int(np.linalg.norm(b - a) / step) + 1)
+    pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+    half = np.asarray(table.size, float) / 2
+    out = np.maximum(np.abs(pts - np.asarray(table.center[:2], float)) - half, 0.0)
+    return bool(np.all(np.linalg.norm(out, axis=1) >= radius))
+
+
+def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec | None,
+                radius: float = 0.30, margin: float = 0.08) -> list[tuple[float, float, float]]:
+    """The poses (map) the base drives to in turn, in straight lines, to reach `goal`
+    from `start` around the table: the goal alone when the line is clear
+    (`drive_clear`), else via the corner of the table's footprint grown by `radius` +
+    `margin` that clears both legs (the goal alone when none does)."""
+    goal = tuple(float(v) for v in goal)
+    if table is None or drive_clear(start, goal, table, radius):
+        return [goal]  # type: ignore[list-item]
+    cx, cy = table.center[0], table.center[1]
+    hx, hy = table.size[0] / 2 + radius + margin, table.size[1] / 2 + radius + margin
+    corners = [(cx + sx * hx, cy + sy * hy) for sx in (-1, 1) for sy in (-1, 1)]
+    corners.sort(key=lambda c: math.dist(c, start[:2]) + math.dist(c, goal[:2]))
+    for c in corners:
+        via = (c[0], c[1], math.atan2(goal[1] - c[1], goal[0] - c[0]))
+        if drive_clear(start, via, table, radius) and drive_clear(via, goal, table, radius):
+            return [via, goal]  # type: ignore[list-item]
+    return [goal]  # type: ignore[list-item]
+
+
 def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                      start: tuple[float, float, float], start_covariance: np.ndarray,
                      base_from_arm: np.ndarray, target: Sequence[float],
@@ -160,13 +195,17 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                              model_covariance)
     p0 = np.asarray(start_covariance, float)
     choice = search.choose(np.asarray(start, float),
-                           lambda s, eta: predict_covariance(p0, s, eta))
+                           lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8)
     if choice.best is None:
         raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
-    eta = tuple(float(v) for v in choice.best.stance.eta)
+    # the base drives there in a straight line: the first option whose line keeps the
+    # base's disc off the table (its legs, the arm's column at its edge) — else the best
+    option = next((o for o in (choice.best, *choice.runner_ups)
+                   if drive_clear(start, o.stance.eta, table)), choice.best)
+    eta = tuple(float(v) for v in option.stance.eta)
     say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
     spec = StanceSpec(eta, np.asarray(base_from_arm, float),
-                      choice.best.stance.base_covariance, np.asarray(model_covariance, float))
+                      option.stance.base_covariance, np.asarray(model_covariance, float))
     from behaviors.geometry import se2
 
     grasps = plan_grasps(points, normals, float(table.center[2]),
