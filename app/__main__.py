@@ -176,6 +176,11 @@ def _start_ui(config, port: int | None) -> _Ui:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["demo"] or (argv[:1] == ["bench"] and "--sim" in argv):  # docs/sim.md
+        from . import bench_sim, demo
+
+        return (demo.main if argv[0] == "demo" else bench_sim.main)(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m app", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -197,7 +202,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("-v", "--verbose", action="store_true")
     ro = sub.add_parser("router", help="the authenticated Zenoh router")
     ro.add_argument("--config", required=True, help="router.json5 (Zenoh's format)")
-    b = sub.add_parser("bench", help="e-stop latency, tick rate while planning, round trip")
+    sub.add_parser("demo", add_help=False,
+                   help="--sim: pick and place in the simulated world (demo --sim -h)")
+    b = sub.add_parser("bench", help="e-stop latency, tick rate while planning, round trip "
+                       "(bench --sim -h: picks in the simulated world)")
     b.add_argument("--json", action="store_true")
     b.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)

@@ -119,7 +119,8 @@ class SimRobot:
             self.coupling.sync()  # the world stands where the emulators are from the start
             self._renders = RenderThread(world)
             self._physics = CouplingThread(self.coupling, throttle=config.throttle)
-            self._server = WorldServer(session, config.robot, self._renders, self.true_state)
+            self._server = WorldServer(session, config.robot, self._renders, self.true_state,
+                                       self.inject)
         except BaseException:
             self.close()
             raise
@@ -165,6 +166,58 @@ class SimRobot:
         if path is not None:
             Path(path).write_bytes(png)
         return png
+
+    def inject(self, request: dict[str, Any]) -> dict[str, Any]:
+        """One fault of the fault tests (the ``sim/fault`` key, docs/sim.md): ``{"stall":
+        bool}`` stalls the base's wheels (or frees them); ``{"crash_motor": k}`` crashes
+        the Katana's motor k (1…6) as a collision does; ``{"squeeze": N}`` sets each
+        finger's force limit; ``{"slip": [dx, dy, dθ], "over": s}`` makes the base's wheels
+        slip: its true pose moves by (dx, dy) m in map and dθ rad, spread over ``over`` s
+        of wall time (default 1), while its encoders count nothing of it (odometry drift).
+        Raises BadRequest naming the field."""
+        import threading
+
+        from hardware.nodekit.payload import BadRequest, number, numbers
+
+        keys = set(request) - {"over"}
+        if len(keys) != 1:
+            raise BadRequest("fault", "give exactly one of stall, crash_motor, squeeze, slip")
+        key = keys.pop()
+        if key == "stall":
+            if not isinstance(request["stall"], bool):
+                raise BadRequest("stall", "must be true or false")
+            self.base.stall(request["stall"])
+            return {"stall": request["stall"]}
+        if key == "crash_motor":
+            v = number(request, "crash_motor", 0, 6)
+            if v != int(v):  # type: ignore[arg-type]
+                raise BadRequest("crash_motor", "must be a motor number 1…6")
+            k = int(v)  # type: ignore[arg-type]
+            self.katana.crash_motor(k - 1)
+            return {"crash_motor": k}
+        if key == "squeeze":
+            n = float(number(request, "squeeze", 1e-3, 100.0))  # type: ignore[arg-type]
+            self.set_squeeze(n)
+            return {"squeeze": n}
+        if key == "slip":
+            d = numbers(request, "slip", (3,))
+            if float(np.hypot(d[0], d[1])) > 0.5 or abs(float(d[2])) > 0.5:
+                raise BadRequest("slip", "at most 0.5 m and 0.5 rad")
+            over = float(number(request, "over", 0.0, 60.0, default=1.0))  # type: ignore[arg-type]
+            steps = max(1, int(over / 0.02))
+
+            def slide() -> None:
+                for _ in range(steps):
+                    if self._closed:
+                        return
+                    x, y, th = self.base.true_pose()
+                    self.base.set_true_pose(x + d[0] / steps, y + d[1] / steps,
+                                            th + d[2] / steps)
+                    time.sleep(over / steps)
+
+            threading.Thread(target=slide, daemon=True, name="sim-slip").start()
+            return {"slip": [float(v) for v in d], "over": over}
+        raise BadRequest(key, "unknown fault (stall, crash_motor, squeeze, slip)")
 
     def set_squeeze(self, newtons: float) -> None:
         """Change each finger's force limit now (N, > 0): e.g. weaken the grip so that a

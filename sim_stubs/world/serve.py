@@ -13,6 +13,10 @@
   the object), "width"?, "height"? (px, default 800 × 600)}``;
   reply a PNG of the world now (``image/png``), attachment ``{"stamp", "sim_time", "eye",
   "target"}``.
+- ``robot/<NAME>/sim/fault`` (only when the launch passes a fault handler): request one of
+  ``{"stall": bool}``, ``{"crash_motor": 1…6}``, ``{"squeeze": N}``, ``{"slip": [dx, dy,
+  dθ], "over"?: s}``; reply ``{"ok": true, ...}`` (:meth:`sim_stubs.world.launch.SimRobot.
+  inject`): the world's faults for the fault tests, never part of a real robot.
 
 Queries are answered from a small worker pool, never on Zenoh's own threads.
 """
@@ -72,8 +76,10 @@ class WorldServer:
     ``state`` returns the true-state payload; ``renders`` runs rendering jobs."""
 
     def __init__(self, session: zenoh.Session, robot: str, renders: RenderThread,
-                 state: Callable[[], dict[str, Any]]) -> None:
+                 state: Callable[[], dict[str, Any]],
+                 faults: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> None:
         robot = check_robot_name(robot)
+        self._faults = faults
         self._renders, self._state = renders, state
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="sim-world-query")
         self._closed = False
@@ -82,6 +88,9 @@ class WorldServer:
             session.declare_queryable(world_key(robot), self._submit(self._world)),
             session.declare_queryable(picture_key(robot), self._submit(self._picture)),
         ]
+        if faults is not None:
+            self._queryables.append(
+                session.declare_queryable(f"robot/{robot}/sim/fault", self._submit(self._fault)))
         self._token = session.liveliness().declare_token(f"robot/{robot}/camera/alive")
 
     def _submit(self, handler: Callable[[zenoh.Query], None]) -> Callable[[zenoh.Query], None]:
@@ -150,6 +159,11 @@ class WorldServer:
         query.reply(query.key_expr, png, encoding=zenoh.Encoding.IMAGE_PNG,
                     attachment=json.dumps(meta))
         query.drop()
+
+    def _fault(self, query: zenoh.Query) -> None:
+        assert self._faults is not None
+        reply_json(query, {"ok": True, **self._faults(decode_object(query_payload(query)))},
+                   ok=True)
 
     def _world(self, query: zenoh.Query) -> None:
         decode_object(query_payload(query))
