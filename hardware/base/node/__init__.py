@@ -6,8 +6,9 @@ liveliness token, the goto's heartbeat watchdog.
         [--zenoh-config FILE.json5] [--odom-rate HZ] [--heartbeat-timeout S]
 
 Modules: `requests` (validation), `execution` (commands → outcomes, the goto loop),
-`watchdog` (cmd_vel timeout, heartbeats), `server` (`BaseNode`: the Zenoh wiring),
-`__main__` (the command line).
+`watchdog` (the cmd_vel timeout), `server` (`BaseNode`: the Zenoh wiring on nodekit's
+`CommandServer`, which holds the goto's heartbeat watchdog), `__main__` (the command
+line).
 """
 
 from .server import BaseNode, NodeConfig

@@ -1,9 +1,9 @@
 """Running validated base commands on the driver and naming their outcome.
 
-`Outcome`: status "succeeded" | "stopped" | "failed" | "rejected", a machine `code`, a
-one-line `error`, and for goto the final pose. Every exception becomes an outcome: a
-command never ends a worker thread. `goto` drives `goto.step` on every SIP, reports
-progress, and stops the base on stall, timeout, link loss or an abort.
+`Outcome` (nodekit): status "succeeded" | "stopped" | "failed" | "rejected", a machine
+`code`, a one-line `error`, and for goto the final pose (`extra`). Every exception
+becomes an outcome: a command never ends a worker thread. `goto` drives `goto.step` on
+every SIP, reports progress, and stops the base on stall, timeout, link loss or an abort.
 """
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
+
+from hardware.nodekit.server import SUCCEEDED, Outcome
 
 from ..driver import PioneerBase
 from ..errors import BaseError, LinkLost, Stalled
@@ -26,20 +27,7 @@ log = logging.getLogger(__name__)
 PROGRESS_PERIOD = 0.2  # s between goto progress events
 
 
-@dataclass(frozen=True)
-class Outcome:
-    status: str
-    code: str | None = None
-    error: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        """An ok reply for everything but a rejection."""
-        return self.status != "rejected"
-
-
-SUCCEEDED = Outcome("succeeded")
+__all__ = ["PROGRESS_PERIOD", "SUCCEEDED", "Executor", "Outcome", "outcome_of"]
 
 
 def outcome_of(error: BaseException) -> Outcome:

@@ -1,8 +1,9 @@
 """`BaseNode`: one Pioneer base on a Zenoh session (docs/base.md, "Zenoh node").
 
 Wiring only: `requests` validates, `execution` runs commands, `watchdog` holds the
-cmd_vel timeout and the goto's heartbeat watchdog; nodekit supplies the payload bounds,
-the bounded pools and idempotency by request id.
+cmd_vel timeout; nodekit's `CommandServer` supplies the request path shared by every
+node (payload bounds, idempotency by request id, the bounded lanes, the goto's heartbeat
+watchdog, the replies and their events).
 
 Threads: Zenoh callbacks validate and queue. goto runs alone in the motion worker (a
 second one is `busy`); stop / estop have their own worker so they are always served;
@@ -13,33 +14,37 @@ preempts a running goto. Odometry is published from the driver's reader thread a
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
-import uuid
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import zenoh
 
-from hardware.nodekit.commands import Begin, RequestLedger, WorkerPool, query_payload, reply_json
-from hardware.nodekit.payload import BadRequest, decode_object, optional_id
+from hardware.nodekit.payload import BadRequest, decode_object
+from hardware.nodekit.server import (
+    MISC,
+    MOTION,
+    STOP,
+    Active,
+    Answer,
+    CommandServer,
+    Lanes,
+    Outcome,
+)
 
 from ..driver import BaseState, Odometry, PioneerBase
 from ..ekf import BasePoseEKF
 from ..errors import BaseError
 from ..geometry import relative
-from ..keys import COMMANDS, BaseKeys
-from .execution import Executor, Outcome, outcome_of
+from ..keys import BaseKeys
+from .execution import Executor, outcome_of
 from .requests import BaseCommand, parse, parse_cmd_vel
-from .watchdog import CmdVelTimeout, CommandWatchdog
+from .watchdog import CmdVelTimeout
 
 log = logging.getLogger("hardware.base.node")
-JSON = zenoh.Encoding.APPLICATION_JSON
-Answer = Callable[[dict[str, Any], bool], None]
 
 
 @dataclass(frozen=True)
@@ -57,32 +62,28 @@ class NodeConfig:
     history: int = 256
 
 
-@dataclass(frozen=True)
-class Active:
-    id: str
-    command: str
-    client: str | None
-
-
 class BaseNode:
     """Serves one `PioneerBase` on a Zenoh session."""
 
     def __init__(self, base: PioneerBase, session: zenoh.Session, config: NodeConfig) -> None:
         self.base, self.session, self.config = base, session, config
         self.keys = BaseKeys(config.robot)
-        self._abort = threading.Event()
-        self._abort_reason: str | None = None
-        self.executor = Executor(base, self._abort, lambda: self._abort_reason)
+        self.server = CommandServer(
+            "base",
+            "base",
+            self.keys,
+            config.heartbeat_timeout,
+            config.history,
+            Lanes(motion_backlog=0, workers=1, backlog=8),
+            dispatch=self._dispatch,
+            annotate=self._annotate,
+            halt=self._halt,
+            logger=log,
+            event_on_conflict=False,  # as it always was (docs/base.md: every reply)
+        )
+        self.watchdog, self.ledger = self.server.watchdog, self.server.ledger
+        self.executor = Executor(base, self.server.abort, lambda: self.server.abort_reason)
         self.cmd_vel_timeout = CmdVelTimeout(config.cmd_vel_timeout, self._on_cmd_vel_timeout)
-        self.watchdog = CommandWatchdog(config.heartbeat_timeout, self._on_silent)
-        self.ledger = RequestLedger(config.history)
-        self._motion_pool = WorkerPool(1, 0, "base-motion")
-        self._stop_pool = WorkerPool(1, 16, "base-stop")
-        self._misc_pool = WorkerPool(1, 8, "base-command")
-        self._active_lock = threading.Lock()
-        self._active: Active | None = None
-        self._running = threading.Event()
-        self._entities: list[Any] = []
         self._odom_lock = threading.Lock()
         self._ekf: BasePoseEKF | None = None
         self._published: Odometry | None = None
@@ -93,52 +94,32 @@ class BaseNode:
     # ---- lifecycle -------------------------------------------------------------------
 
     def start(self) -> None:
-        s, k = self.session, self.keys
-        self._running.set()
-        self._odom_pub = s.declare_publisher(k.odom, encoding=JSON)
-        self._state_pub = s.declare_publisher(k.state, encoding=JSON)
-        self._event_pub = s.declare_publisher(k.event, encoding=JSON)
-        self._entities += [self._odom_pub, self._state_pub, self._event_pub]
-        for name in COMMANDS:
-            self._entities.append(s.declare_queryable(k.cmd(name), self._handler(name)))
-        self._entities.append(s.declare_queryable(k.info, self._on_info))
-        self._entities.append(s.declare_subscriber(k.cmd_vel, self._on_cmd_vel))
-        self._entities.append(
-            s.declare_subscriber(
-                k.heartbeat, lambda sample: self.watchdog.on_heartbeat(sample.payload.to_bytes())
-            )
-        )
+        k = self.keys
+        self.server.open(self.session, self._info)
+        self._odom_pub = self.server.publisher(k.odom)
+        self._state_pub = self.server.publisher(k.state)
+        self.server.subscriber(k.cmd_vel, self._on_cmd_vel)
         self.base.add_listener(self._on_sip)
         self.cmd_vel_timeout.start()
-        self.watchdog.start()
         self._state_thread = threading.Thread(target=self._state_loop, daemon=True)
         self._state_thread.start()
-        self._token = s.liveliness().declare_token(k.alive)
+        self.server.announce()
         log.info("base node %s serving %s", k.prefix, self.base.identity)
 
     def close(self) -> None:
         """Stop serving; the base is stopped if anything drives it."""
-        if not self._running.is_set():
+        if not self.server.running:
             return
         self._abort_all("node shutting down")
-        for pool in (self._motion_pool, self._stop_pool, self._misc_pool):
-            pool.close()
-        self._running.clear()
+        self.server.drain()
         self.cmd_vel_timeout.close()
-        self.watchdog.close()
         if self._state_thread is not None:
             self._state_thread.join(2.0)
-        self._token.undeclare()
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # noqa: BLE001 - already closed with the session
-                pass
+        self.server.close()
 
     @property
     def active(self) -> Active | None:
-        with self._active_lock:
-            return self._active
+        return self.server.active
 
     # ---- odometry and state ----------------------------------------------------------
 
@@ -170,7 +151,7 @@ class BaseNode:
             "covariance": [float(c) for c in cov.ravel()],
             "stalled": state.stalled,
         }
-        self._put(self._odom_pub, msg, "odom")
+        self.server.put(self._odom_pub, msg, "odom")
         flags = (state.stalled, state.motors_enabled, state.connected)
         if flags != self._last_flags:
             self._last_flags = flags
@@ -197,29 +178,18 @@ class BaseNode:
         }
 
     def _publish_state(self) -> None:
-        self._put(self._state_pub, self._state_message(), "state")
+        self.server.put(self._state_pub, self._state_message(), "state")
 
     def _state_loop(self) -> None:
         period = 1.0 / self.config.state_rate
-        while self._running.is_set():
+        while self.server.running:
             self._publish_state()
             time.sleep(period)
 
-    def _put(self, publisher: Any, body: dict[str, Any], what: str) -> None:
-        if not self._running.is_set():
-            return
-        try:
-            publisher.put(json.dumps(body))
-        except zenoh.ZError as e:
-            log.warning("%s publish failed: %s", what, e)
-
-    def _event(self, body: dict[str, Any]) -> None:
-        self._put(self._event_pub, body, "event")
-
-    def _on_info(self, query: zenoh.Query) -> None:
+    def _info(self) -> dict[str, Any]:
         ident, cfg, m = self.base.identity, self.base.config, self.base.model
         vmax, wmax = self.base.limits()
-        info = {
+        return {
             "name": ident.name if ident else None,
             "class": ident.robot_class if ident else None,
             "subclass": ident.subclass if ident else None,
@@ -229,7 +199,6 @@ class BaseNode:
             "noise": m.noise.__dict__,
             "cmd_vel_timeout": self.config.cmd_vel_timeout,
         }
-        reply_json(query, info, True)
 
     # ---- cmd_vel ---------------------------------------------------------------------
 
@@ -238,19 +207,19 @@ class BaseNode:
             req = decode_object(sample.payload.to_bytes(), max_bytes=1024, max_depth=2)
             cmd = parse_cmd_vel(req, self.base.model)
         except BadRequest as e:
-            self._event(
+            self.server.event(
                 {"command": "cmd_vel", "status": "rejected", "code": "bad_request", "error": str(e)}
             )
             return
         active = self.active
         if active is not None:
-            self._abort_motion(f"preempted by cmd_vel during {active.command} {active.id}")
+            self.server.abort_motion(f"preempted by cmd_vel during {active.command} {active.id}")
         try:
             self.base.set_velocity(cmd.v, cmd.w)
             self.cmd_vel_timeout.fed()
         except (BaseError, ValueError) as e:
             out = outcome_of(e)
-            self._event(
+            self.server.event(
                 {"command": "cmd_vel", "status": out.status, "code": out.code, "error": out.error}
             )
 
@@ -263,177 +232,64 @@ class BaseNode:
             self.base.set_velocity(0.0, 0.0)
         except BaseError as e:
             reason += f" (stop failed: {e})"
-        self._event(
+        self.server.event(
             {"command": "cmd_vel", "status": "stopped", "code": "cmd_vel_timeout", "error": reason}
         )
 
     # ---- commands --------------------------------------------------------------------
 
-    def _handler(self, name: str) -> Callable[[zenoh.Query], None]:
-        def handle(query: zenoh.Query) -> None:
-            try:
-                self._on_query(name, query)
-            except Exception:  # noqa: BLE001 - a callback must always answer
-                log.exception("query %s failed", name)
-                body = self._body("", name, Outcome("failed", "internal", "internal error"))
-                reply_json(query, body, False)
-
-        return handle
-
-    def _on_query(self, name: str, query: zenoh.Query) -> None:
-        answer: Answer = lambda body, ok: reply_json(query, body, ok)  # noqa: E731
-        rid = ""
-        try:
-            req = decode_object(query_payload(query))
-            rid = optional_id(req) or uuid.uuid4().hex
-        except BadRequest as e:
-            body = self._body(rid, name, Outcome("rejected", "bad_request", str(e)))
-            answer(body, False)
-            self._event(body)
-            return
-        begin = self.ledger.begin(rid, name, answer)
-        if begin in (Begin.DONE, Begin.WAITING):
-            return
-        if begin is Begin.CONFLICT:
-            why = f"id: {rid!r} was already used for another command"
-            body = self._body(rid, name, Outcome("rejected", "id_conflict", why))
-            answer(body, False)
-            return
+    def _dispatch(self, name: str, req: dict[str, Any], rid: str, answer: Answer) -> None:
+        """Validate a new request and queue it (or answer its rejection)."""
         try:
             cmd = parse(name, req, require_client=self.watchdog.enabled)
-        except BadRequest as e:
-            self._finish(answer, rid, name, Outcome("rejected", "bad_request", str(e)))
+        except BadRequest as e:  # recorded under its id, as the base node always did
+            self.server.finish(answer, rid, name, Outcome("rejected", "bad_request", str(e)))
             return
         if not self.base.connected and name != "stop" and name != "estop":
             why = f"base not connected: {self.base.state().error}"
-            self._finish(answer, rid, name, Outcome("rejected", "device_lost", why), False)
+            self.server.finish(answer, rid, name, Outcome("rejected", "device_lost", why), False)
             return
         if name in ("stop", "estop"):
-            queued = self._stop_pool.submit(self._run_stop, answer, rid, cmd)
+            lane, job = STOP, lambda: self._run_stop(cmd)
         elif cmd.motion:
-            if not self._claim(rid, cmd):
-                a = self.active
-                why = f"busy with {a.command} {a.id}" if a else "busy with another motion"
-                self._finish(answer, rid, name, Outcome("rejected", "busy", why), False)
-                return
-            queued = self._motion_pool.submit(self._run_motion, answer, rid, cmd)
-            if not queued:
-                with self._active_lock:
-                    self._active = None
+            lane, job = MOTION, lambda: self._run_goto(rid, cmd)
         else:
-            queued = self._misc_pool.submit(self._run_misc, answer, rid, cmd)
-        if not queued:
-            why = "busy: too many commands in flight"
-            self._finish(answer, rid, name, Outcome("rejected", "busy", why), False)
+            lane, job = MISC, lambda: self.executor.run(cmd, lambda p: None)
+        self.server.submit(answer, rid, cmd.command, cmd.client, lane, job)
 
-    def _claim(self, rid: str, cmd: BaseCommand) -> bool:
-        with self._active_lock:
-            if self._active is not None:
-                return False
-            self._active = Active(rid, cmd.command, cmd.client)
-            self._abort.clear()
-            self._abort_reason = None
-            return True
+    def _run_goto(self, rid: str, cmd: BaseCommand) -> Outcome:
+        """In the motion lane, bound to the goto's client: drives, reporting progress."""
+        self.cmd_vel_timeout.cancel()
 
-    def _run_motion(self, answer: Answer, rid: str, cmd: BaseCommand) -> None:
-        t0 = time.monotonic()
-        try:
-            if not self.watchdog.link_alive(cmd.client):
-                why = (
-                    f"command link silent: no heartbeat from client {cmd.client} on "
-                    f"{self.keys.heartbeat} within {self.config.heartbeat_timeout} s"
-                )
-                self._finish(
-                    answer, rid, cmd.command, Outcome("rejected", "no_heartbeat", why), False
-                )
-                return
-            self.cmd_vel_timeout.cancel()
-            self.watchdog.bind(cmd.client)
+        def progress(p: dict[str, Any]) -> None:
+            self.server.event({"id": rid, "command": cmd.command, "status": "running", **p})
 
-            def progress(p: dict[str, Any]) -> None:
-                self._event({"id": rid, "command": cmd.command, "status": "running", **p})
+        return self.executor.run(cmd, progress)
 
-            outcome = self.executor.run(cmd, progress)
-        finally:
-            self.watchdog.release(cmd.client)
-            with self._active_lock:
-                self._active = None
-        self._finish(answer, rid, cmd.command, outcome, duration=time.monotonic() - t0)
-
-    def _run_misc(self, answer: Answer, rid: str, cmd: BaseCommand) -> None:
-        t0 = time.monotonic()
-        outcome = self.executor.run(cmd, lambda p: None)
-        self._finish(answer, rid, cmd.command, outcome, duration=time.monotonic() - t0)
-
-    def _run_stop(self, answer: Answer, rid: str, cmd: BaseCommand) -> None:
-        t0 = time.monotonic()
+    def _run_stop(self, cmd: BaseCommand) -> Outcome:
         self._abort_all(f"{cmd.command} requested")
-        outcome = self.executor.run(cmd, lambda p: None)
-        self._finish(answer, rid, cmd.command, outcome, duration=time.monotonic() - t0)
-
-    def _abort_motion(self, reason: str) -> None:
-        self._abort_reason = reason
-        self._abort.set()
+        return self.executor.run(cmd, lambda p: None)
 
     def _abort_all(self, reason: str) -> None:
         self.cmd_vel_timeout.cancel()
         if self.active is not None:
-            self._abort_motion(reason)
+            self.server.abort_motion(reason)
         try:
             self.base.set_velocity(0.0, 0.0)
         except BaseError:
             pass
 
-    def _on_silent(self, client: str, silent_for: float) -> None:
-        active = self.active
-        reason = (
-            f"command link silent: no heartbeat from client {client} for {silent_for:.1f} s "
-            f"(limit {self.config.heartbeat_timeout} s): base stopped"
-        )
-        log.warning(reason)
-        self._abort_motion(reason)
+    def _halt(self, reason: str) -> str:
+        """The watchdog's action: end the goto and stop the base."""
+        self.server.abort_motion(reason)
         try:
             self.base.stop()
         except BaseError as e:
             log.error("watchdog stop failed: %s", e)
-        self._event(
-            {
-                "id": active.id if active else None,
-                "command": "watchdog",
-                "status": "stopped",
-                "code": "no_heartbeat",
-                "error": reason,
-                "client": client,
-            }
-        )
+        return reason
 
-    # ---- replies ---------------------------------------------------------------------
-
-    def _body(self, rid: str, name: str, outcome: Outcome, duration: float = 0.0) -> dict[str, Any]:
-        body: dict[str, Any] = {
-            "id": rid,
-            "command": name,
-            "status": outcome.status,
-            "code": outcome.code,
-            "error": outcome.error,
-            "duration": duration,
-            **outcome.extra,
-        }
+    def _annotate(self, body: dict[str, Any]) -> None:
+        """Every reply carries the odometry pose (odom) unless the outcome gave one."""
         odom = self.base.odometry()
         if odom is not None and "pose" not in body:
             body["pose"] = list(odom.pose)
-        return body
-
-    def _finish(
-        self,
-        answer: Answer,
-        rid: str,
-        name: str,
-        outcome: Outcome,
-        record: bool = True,
-        duration: float = 0.0,
-    ) -> None:
-        body = self._body(rid, name, outcome, duration)
-        answer(body, outcome.ok)
-        self.ledger.finish(rid, body, outcome.ok, record)
-        self._event(body)

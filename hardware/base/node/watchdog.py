@@ -1,9 +1,8 @@
-"""The base node's two watchdogs.
+"""The base node's cmd_vel timeout.
 
-- `CmdVelTimeout`: a velocity put on cmd_vel holds for `timeout` s (RosAria: 0.6 s);
-  when no new one comes the base is stopped, once per stream of commands.
-- `CommandWatchdog` (nodekit): heartbeats bound to the client that issued the active
-  goto; that client's silence stops the base. Another client's beats never count.
+`CmdVelTimeout`: a velocity put on cmd_vel holds for `timeout` s (RosAria: 0.6 s); when
+no new one comes the base is stopped, once per stream of commands. (The goto's
+heartbeat watchdog is nodekit's, inside the node's `CommandServer`.)
 """
 
 from __future__ import annotations
@@ -13,9 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from hardware.nodekit.watchdog import CommandWatchdog
-
-__all__ = ["CmdVelTimeout", "CommandWatchdog"]
+__all__ = ["CmdVelTimeout"]
 
 log = logging.getLogger(__name__)
 

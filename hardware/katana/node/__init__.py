@@ -6,8 +6,9 @@ stop, and survives losing its device (docs/API.md, "Zenoh interface").
         [--zenoh-config FILE.json5] [--rate HZ] [--heartbeat-timeout S]
 
 Modules: `requests` (payload validation), `execution` (commands → outcomes), `device`
-(state loop, lost device, reopening with backoff), `watchdog` (heartbeats bound to the
-commander), `server` (`ArmNode`: the Zenoh wiring), `__main__` (the command line).
+(state loop, lost device, reopening with backoff), `server` (`ArmNode`: the Zenoh wiring
+on nodekit's `CommandServer`, which also holds the watchdog bound to the commander's
+heartbeats), `__main__` (the command line).
 """
 
 from .server import ArmNode, NodeConfig

@@ -1,16 +1,17 @@
 """Running validated arm commands on the driver and naming their outcome.
 
 `Executor.run(cmd, reader)` calls the driver for one `ArmCommand` and returns an
-`Outcome`: status "succeeded" | "stopped" | "failed" | "rejected" with a machine `code`
-and a one-line `error`. Every exception becomes an outcome (an unexpected one is logged
-and reported as `internal`): a command never ends a worker thread.
+`Outcome` (nodekit): status "succeeded" | "stopped" | "failed" | "rejected" with a
+machine `code` and a one-line `error`. Every exception becomes an outcome (an unexpected
+one is logged and reported as `internal`): a command never ends a worker thread.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+
+from hardware.nodekit.server import SUCCEEDED, Outcome
 
 from ..arm import Katana, Reader
 from ..errors import (
@@ -44,19 +45,7 @@ FAILURES: tuple[tuple[type[BaseException], str], ...] = (
 )
 
 
-@dataclass(frozen=True)
-class Outcome:
-    status: str
-    code: str | None = None
-    error: str | None = None
-
-    @property
-    def ok(self) -> bool:
-        """Whether the reply is an ok reply (everything but a rejection)."""
-        return self.status != "rejected"
-
-
-SUCCEEDED = Outcome("succeeded")
+__all__ = ["FAILURES", "SUCCEEDED", "Executor", "Outcome", "outcome_of"]
 
 
 def outcome_of(error: BaseException, abort_reason: str | None = None) -> Outcome:

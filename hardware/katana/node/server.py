@@ -2,8 +2,9 @@
 
 Wiring only; the jobs live in their own modules: `requests` (payload validation),
 `execution` (running a command, naming its outcome), `device` (the state loop, a lost
-device and its reopening), `watchdog` (the commander's heartbeats); nodekit supplies
-the payload bounds, the bounded pools and idempotency by request id.
+device and its reopening); nodekit's `CommandServer` supplies the request path shared by
+every node (payload bounds, idempotency by request id, the bounded lanes, the
+commander's heartbeat watchdog, the replies and their events).
 
 Threads: the Zenoh callbacks only validate and queue. Motion commands (`MOTION`) run one
 at a time in the motion worker (a second one is `busy`); `stop` has its own worker so it
@@ -13,32 +14,35 @@ While the device is lost every command is rejected with `device_lost`.
 
 from __future__ import annotations
 
-import json
 import logging
-import threading
 import time
-import uuid
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 
-from hardware.nodekit.commands import Begin, RequestLedger, WorkerPool, query_payload, reply_json
-from hardware.nodekit.payload import BadRequest, decode_object, optional_id
+from hardware.nodekit.payload import BadRequest
+from hardware.nodekit.server import (
+    MISC,
+    MOTION,
+    STOP,
+    SUCCEEDED,
+    Active,
+    Answer,
+    CommandServer,
+    Lanes,
+    Outcome,
+)
 
 from ..arm import Katana
 from ..errors import KatanaError, TargetOutOfRange
 from ..keys import ArmKeys
 from ..model import GRIPPER
 from .device import DeviceLoop, Sample
-from .execution import Executor, Outcome, outcome_of
-from .requests import COMMANDS, ArmCommand, parse
-from .watchdog import arm_watchdog
+from .execution import Executor, outcome_of
+from .requests import ArmCommand, parse
 
 log = logging.getLogger("hardware.katana.node")
-JSON = zenoh.Encoding.APPLICATION_JSON
-Answer = Callable[[dict[str, Any], bool], None]
 
 
 @dataclass(frozen=True)
@@ -59,13 +63,6 @@ class NodeConfig:
     history: int = 256
 
 
-@dataclass(frozen=True)
-class Active:
-    id: str
-    command: str
-    client: str | None
-
-
 class ArmNode:
     """Serves one `Katana` on a Zenoh session."""
 
@@ -80,17 +77,21 @@ class ArmNode:
             self._on_restored,
             config.lost_after,
         )
-        self.watchdog = arm_watchdog(config.heartbeat_timeout, self._on_commander_silent)
-        self.executor = Executor(arm, lambda: self._abort_reason)
-        self.ledger = RequestLedger(config.history)
-        self._motion_pool = WorkerPool(1, 1, "katana-motion")
-        self._stop_pool = WorkerPool(1, 16, "katana-stop")
-        self._misc_pool = WorkerPool(config.workers, config.backlog, "katana-command")
-        self._active_lock = threading.Lock()
-        self._active: Active | None = None
-        self._abort_reason: str | None = None
-        self._running = threading.Event()
-        self._entities: list[Any] = []
+        self.server = CommandServer(
+            "katana",
+            "arm",
+            self.keys,
+            config.heartbeat_timeout,
+            config.history,
+            Lanes(motion_backlog=1, workers=config.workers, backlog=config.backlog),
+            dispatch=self._dispatch,
+            annotate=self._annotate,
+            halt=self._halt,
+            settle=self._note_lost,
+            logger=log,
+        )
+        self.watchdog, self.ledger = self.server.watchdog, self.server.ledger
+        self.executor = Executor(arm, lambda: self.server.abort_reason)
         self._info: dict[str, Any] = {}
 
     # ---- lifecycle -------------------------------------------------------------------
@@ -108,28 +109,16 @@ class ArmNode:
             "tool_length": m.tool_length,
             "base_height": m.base_height,
         }
-        self._running.set()
-        s, k = self.session, self.keys
-        self._publisher = s.declare_publisher(k.state, encoding=JSON)
-        self._events = s.declare_publisher(k.event, encoding=JSON)
-        self._entities += [self._publisher, self._events]
-        for name in COMMANDS:
-            self._entities.append(s.declare_queryable(k.cmd(name), self._handler(name)))
-        self._entities.append(s.declare_queryable(k.info, self._on_info))
-        self._entities.append(
-            s.declare_subscriber(
-                k.heartbeat, lambda sample: self.watchdog.on_heartbeat(sample.payload.to_bytes())
-            )
-        )
+        self.server.open(self.session, lambda: self._info)
+        self._publisher = self.server.publisher(self.keys.state)
         self.device.start()
-        self.watchdog.start()
-        self._token = s.liveliness().declare_token(k.alive)
-        log.info("katana node %s serving %s", k.prefix, info)
+        self.server.announce()
+        log.info("katana node %s serving %s", self.keys.prefix, info)
 
     def close(self) -> None:
         """Stop serving; stops the arm if a motion command is active. Commands still
         running reply and publish their event before the publishers go."""
-        if not self._running.is_set():
+        if not self.server.running:
             return
         active = self.active
         if active is not None:
@@ -137,22 +126,13 @@ class ArmNode:
                 self._stop_arm(f"node shutting down during {active.command} {active.id}")
             except KatanaError as e:
                 log.error("could not stop the arm on shutdown: %s", e)
-        for pool in (self._motion_pool, self._stop_pool, self._misc_pool):
-            pool.close()  # running commands (the stopped one too) finish and reply
-        self._running.clear()
-        self.watchdog.close()
+        self.server.drain()  # running commands (the stopped one too) finish and reply
         self.device.close()
-        self._token.undeclare()
-        for ent in reversed(self._entities):
-            try:
-                ent.undeclare()
-            except Exception:  # noqa: BLE001 - already closed with the session
-                pass
+        self.server.close()
 
     @property
     def active(self) -> Active | None:
-        with self._active_lock:
-            return self._active
+        return self.server.active
 
     # ---- state and events ------------------------------------------------------------
 
@@ -176,21 +156,10 @@ class ArmNode:
                 moving=st.moving,
                 crashed=list(st.crashed),
             )
-        self._put(self._publisher, msg, "state")
-
-    def _event(self, body: dict[str, Any]) -> None:
-        self._put(self._events, body, "event")
-
-    def _put(self, publisher: Any, body: dict[str, Any], what: str) -> None:
-        if not self._running.is_set():
-            return
-        try:
-            publisher.put(json.dumps(body))
-        except zenoh.ZError as e:
-            log.warning("%s publish failed: %s", what, e)
+        self.server.put(self._publisher, msg, "state")
 
     def _on_lost(self, reason: str) -> None:
-        self._event(
+        self.server.event(
             {
                 "id": None,
                 "command": "device",
@@ -201,76 +170,20 @@ class ArmNode:
         )
 
     def _on_restored(self) -> None:
-        self._event(
+        self.server.event(
             {"id": None, "command": "device", "status": "restored", "code": None, "error": None}
         )
 
-    def _on_commander_silent(self, client: str, reason: str) -> None:
-        """The watchdog's action: stop the arm, then publish which command it ended."""
-        active = self.active  # before the stop ends it
+    def _halt(self, reason: str) -> str:
+        """The watchdog's action: stop the arm; the reason its event gives."""
         try:
             self._stop_arm(reason)
         except KatanaError as e:
             reason = f"{reason}; the stop failed: {type(e).__name__}: {e}"
             log.error(reason)
-        self._event(
-            {
-                "id": active.id if active else None,
-                "command": "watchdog",
-                "status": "stopped",
-                "code": "no_heartbeat",
-                "error": reason,
-                "client": client,
-            }
-        )
-
-    def _on_info(self, query: zenoh.Query) -> None:
-        reply_json(query, self._info, True)
+        return reason
 
     # ---- commands --------------------------------------------------------------------
-
-    def _handler(self, name: str) -> Callable[[zenoh.Query], None]:
-        def handle(query: zenoh.Query) -> None:
-            try:
-                self._on_query(name, query)
-            except Exception:  # noqa: BLE001 - a callback must always answer
-                log.exception("query %s failed", name)
-                reply_json(
-                    query,
-                    self._body("", name, Outcome("failed", "internal", "internal error")),
-                    False,
-                )
-
-        return handle
-
-    def _on_query(self, name: str, query: zenoh.Query) -> None:
-        answer: Answer = lambda body, ok: reply_json(query, body, ok)  # noqa: E731
-        rid = ""
-        try:
-            req = decode_object(query_payload(query))
-            rid = optional_id(req) or uuid.uuid4().hex
-        except BadRequest as e:
-            self._answer(answer, rid, name, Outcome("rejected", "bad_request", str(e)))
-            return
-        begin = self.ledger.begin(rid, name, answer)
-        if begin in (Begin.DONE, Begin.WAITING):
-            return
-        if begin is Begin.CONFLICT:
-            self._answer(
-                answer,
-                rid,
-                name,
-                Outcome(
-                    "rejected", "id_conflict", f"id: {rid!r} was already used for another command"
-                ),
-            )
-            return
-        try:
-            self._dispatch(name, req, rid, answer)
-        except Exception as e:  # noqa: BLE001 - answer, and free the id for a retry
-            log.exception("query %s %s failed", name, rid)
-            failed = Outcome("failed", "internal", f"internal error: {type(e).__name__}: {e}")
-            self._finish(answer, rid, name, failed, False)
 
     def _dispatch(self, name: str, req: dict[str, Any], rid: str, answer: Answer) -> None:
         """Validate a new request and queue it (or answer its rejection)."""
@@ -279,128 +192,43 @@ class ArmNode:
         except (BadRequest, TargetOutOfRange) as e:
             code = "bad_request" if isinstance(e, BadRequest) else "out_of_range"
             # nothing ran: not recorded, so the id may be sent again with a good payload
-            self._finish(answer, rid, name, Outcome("rejected", code, str(e)), False)
+            self.server.finish(answer, rid, name, Outcome("rejected", code, str(e)), False)
             return
         if self.device.lost:
-            self._finish(
-                answer,
-                rid,
-                name,
-                Outcome("rejected", "device_lost", f"device lost: {self.device.lost_reason}"),
-                False,
-            )
+            why = f"device lost: {self.device.lost_reason}"
+            self.server.finish(answer, rid, name, Outcome("rejected", "device_lost", why), False)
             return
         if name == "stop":
-            queued = self._stop_pool.submit(self._run_stop, answer, rid)
+            lane, job = STOP, self._run_stop
         elif cmd.motion:
-            if not self._claim(rid, cmd):
-                a = self.active
-                why = f"busy with {a.command} {a.id}" if a else "busy with another motion"
-                self._finish(answer, rid, name, Outcome("rejected", "busy", why), False)
-                return
-            queued = self._motion_pool.submit(self._run_motion, answer, rid, cmd, time.monotonic())
-            if not queued:
-                with self._active_lock:
-                    self._active = None
+            since = time.monotonic()  # flags read before the command do not count
+            lane, job = MOTION, lambda: self._run_motion(cmd, since)
         else:
-            queued = self._misc_pool.submit(self._run_misc, answer, rid, cmd)
-        if not queued:
-            self._finish(
-                answer,
-                rid,
-                name,
-                Outcome("rejected", "busy", "busy: too many commands in flight"),
-                False,
-            )
+            lane, job = MISC, lambda: self.executor.run(cmd)
+        self.server.submit(answer, rid, cmd.command, cmd.client, lane, job)
 
-    def _claim(self, rid: str, cmd: ArmCommand) -> bool:
-        with self._active_lock:
-            if self._active is not None:
-                return False
-            self._active = Active(rid, cmd.command, cmd.client)
-            self._abort_reason = None
-            return True
+    def _run_motion(self, cmd: ArmCommand, since: float) -> Outcome:
+        """In the motion lane, bound to the commander: waits on the state loop's samples."""
+        reader = self.device.cache.reader(self.arm, since, self.config.stall_timeout)
+        return self.executor.run(cmd, reader)
 
-    def _run_motion(self, answer: Answer, rid: str, cmd: ArmCommand, since: float) -> None:
-        t0 = time.monotonic()
-        try:
-            if not self.watchdog.link_alive(cmd.client):
-                outcome = Outcome(
-                    "rejected",
-                    "no_heartbeat",
-                    f"command link silent: no heartbeat from client {cmd.client} on "
-                    f"{self.keys.heartbeat} within {self.config.heartbeat_timeout} s",
-                )
-                self._finish(answer, rid, cmd.command, outcome, False)
-                return
-            self.watchdog.bind(cmd.client)
-            reader = self.device.cache.reader(self.arm, since, self.config.stall_timeout)
-            outcome = self.executor.run(cmd, reader)
-        finally:
-            self.watchdog.release(cmd.client)
-            with self._active_lock:
-                self._active = None
-        self._note_lost(outcome)
-        self._finish(answer, rid, cmd.command, outcome, duration=time.monotonic() - t0)
-
-    def _run_misc(self, answer: Answer, rid: str, cmd: ArmCommand) -> None:
-        t0 = time.monotonic()
-        outcome = self.executor.run(cmd)
-        self._note_lost(outcome)
-        self._finish(answer, rid, cmd.command, outcome, duration=time.monotonic() - t0)
-
-    def _run_stop(self, answer: Answer, rid: str) -> None:
-        t0 = time.monotonic()
+    def _run_stop(self) -> Outcome:
         try:
             self._stop_arm("stop requested")
-            outcome = Outcome("succeeded")
         except Exception as e:  # noqa: BLE001 - named in the reply
-            outcome = outcome_of(e)
-        self._note_lost(outcome)
-        self._finish(answer, rid, "stop", outcome, duration=time.monotonic() - t0)
+            return outcome_of(e)
+        return SUCCEEDED
 
     def _stop_arm(self, reason: str) -> None:
-        self._abort_reason = reason
+        self.server.abort_motion(reason)
         self.arm.stop()
 
     def _note_lost(self, outcome: Outcome) -> None:
         if outcome.code == "device_lost":
             self.device.mark_lost(outcome.error or "device lost")
 
-    # ---- replies ---------------------------------------------------------------------
-
-    def _body(self, rid: str, name: str, outcome: Outcome, duration: float = 0.0) -> dict[str, Any]:
-        body: dict[str, Any] = {
-            "id": rid,
-            "command": name,
-            "status": outcome.status,
-            "code": outcome.code,
-            "error": outcome.error,
-            "duration": duration,
-        }
+    def _annotate(self, body: dict[str, Any]) -> None:
+        """Every reply carries the latest joints (rad) when there are any."""
         latest = self.device.cache.latest
         if latest is not None and latest.state is not None:
             body["joints"] = [float(v) for v in latest.state.joints]
-        return body
-
-    def _answer(self, answer: Answer, rid: str, name: str, outcome: Outcome) -> None:
-        """Answer without recording (the request never entered the ledger)."""
-        body = self._body(rid, name, outcome)
-        answer(body, outcome.ok)
-        self._event(body)
-
-    def _finish(
-        self,
-        answer: Answer,
-        rid: str,
-        name: str,
-        outcome: Outcome,
-        record: bool = True,
-        duration: float = 0.0,
-    ) -> None:
-        """Answer the request and every repeat of its id waiting for it; keep the result
-        for later repeats (`record`) or forget the id (a transient rejection)."""
-        body = self._body(rid, name, outcome, duration)
-        answer(body, outcome.ok)
-        self.ledger.finish(rid, body, outcome.ok, record)
-        self._event(body)
