@@ -12,8 +12,10 @@ features, matching and triangulation with the given poses (:func:`perception.sfm
 without bundle adjustment: with a handful of views on a short arc the similarity that
 brings refined poses back onto the given ones is ill-conditioned and moved the cloud by
 2–4 mm; the views' relative poses come from the arm and are good), SGBM on the view pairs
-inside the region of interest (:func:`perception.dense.densify`), multi-view consistency
-(:func:`perception.fusion.fuse`), clean-up with the known table plane
+inside the region of interest (:func:`perception.dense.densify`), the voxel average (:func:`perception.fusion.fuse`,
+without its multi-view consistency check: with a handful of views one pair that matched
+badly leaves a wrong depth map that vetoes the object's good points — on an end-on box
+the check left 24 of 3000 object points), clean-up with the known table plane
 (:func:`perception.cloud.clean_cloud`), PCA normals (:func:`perception.fusion.surface_normals`)
 and the coverage estimate (:func:`perception.coverage.coverage`).
 
@@ -27,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,7 +40,13 @@ from perception.coverage import coverage
 from perception.dense import DenseOptions, densify
 from perception.fusion import FusionOptions, fuse, surface_normals
 from perception.geometry import CameraIntrinsics, InputError, as_pose, invert_pose
-from perception.sfm import MIN_IMAGES, ReconstructionError, SfmOptions, reconstruct
+from perception.sfm import (
+    MIN_IMAGES,
+    ReconstructionError,
+    SfmOptions,
+    SparseModel,
+    reconstruct,
+)
 
 Array = NDArray[np.float64]
 
@@ -60,16 +68,18 @@ class ReobserveOptions:
     """Settings of the stages (see the module docstring) and the refusal rules: at least
     ``min_object_features`` sparse features on the object (inside the ROI, more than
     ``object_height`` m above the table), ``min_points`` object points after clean-up, the
-    ROI's centre in front of and inside at least ``min_looking`` of the views."""
+    ROI's centre in front of and inside at least ``min_looking`` of the views;
+    ``focus_margin`` (m) around the object's sparse features for the dense stage."""
 
     sfm: SfmOptions = field(default_factory=lambda: SfmOptions(refine_poses=False))
     dense: DenseOptions = field(default_factory=DenseOptions)
-    fusion: FusionOptions = field(default_factory=FusionOptions)
+    fusion: FusionOptions = field(default_factory=lambda: FusionOptions(consistency=False))
     cleanup: CleanupOptions = field(default_factory=CleanupOptions)
     min_object_features: int = 20
     object_height: float = 0.005
     min_points: int = 300
     min_looking: float = 0.5
+    focus_margin: float = 0.02
     normals: bool = True
 
 
@@ -80,18 +90,22 @@ class PartialCloud:
     ``coverage``: the filled share (0…1) of the object's outline in the given views (the
     model points' cells against the outline of them and their feet on the table; median
     over the views), i.e. how much of what the views frame of the object the cloud holds.
-    ``object_features``: sparse features on the object; ``counts``: points after each
+    ``object_features``: sparse features on the object; ``table``: the support plane as
+    clean-up refined it from the given one (a, b, c, d; a·x + b·y + c·z + d = 0, map);
+    ``counts``: points after each
     stage; ``timing``: wall seconds per stage and ``total_s``."""
 
     cloud: OrientedCloud
     coverage: float
     object_features: int
+    table: tuple[float, float, float, float]
     counts: dict[str, int]
     timing: dict[str, float]
 
     def to_json(self) -> dict:
         return {"points": len(self.cloud), "coverage": self.coverage,
-                "object_features": self.object_features, "counts": self.counts,
+                "object_features": self.object_features, "table": list(self.table),
+                "counts": self.counts,
                 "timing": self.timing}
 
 
@@ -132,6 +146,46 @@ def _looking(poses: Array, camera: CameraIntrinsics, centre: Array) -> float:
     u, v = camera.fx * cam[:, 0] / z + camera.cx, camera.fy * cam[:, 1] / z + camera.cy
     inside = (cam[:, 2] > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
     return float(inside.mean())
+
+
+def _object_focus(features: Array, roi: Roi, margin: float) -> tuple[Array, float]:
+    """The ball the dense stage matches in: around the object's own sparse features (their
+    median, out to the 95th percentile of their distances plus ``margin`` m), within the
+    ROI. SGBM's crop and disparity range follow the sparse points inside it, so a ball the
+    size of the ROI, mostly table, let the table's disparities crowd out the object's."""
+    middle = np.median(features, axis=0)
+    reach = float(np.percentile(np.linalg.norm(features - middle, axis=1), 95)) + margin
+    return middle, min(reach, roi.radius)
+
+
+def _with_feet(sparse: SparseModel, on_object: NDArray[np.int64], table_z: float,
+               camera: CameraIntrinsics, fractions: Sequence[float] = (0.0, 0.25, 0.5, 0.75)
+               ) -> SparseModel:
+    """``sparse`` plus, below every feature on the object, points at ``fractions`` of its
+    height over the table, listed as seen by every view they project into. The dense
+    stage takes its crop and disparity range from the sparse points a pair shares; the
+    features of a few views lie mostly on the object's top, and its sides down to the
+    table (the object stands on it) fell outside that range."""
+    top = sparse.points[on_object]
+    feet = np.concatenate([np.column_stack([top[:, :2], table_z + f * (top[:, 2] - table_z)])
+                           for f in fractions])
+    first = len(sparse.points)
+    ids = np.arange(first, first + len(feet))
+    observations = []
+    for i, (seen, uv) in enumerate(sparse.observations):
+        if not sparse.registered[i]:
+            observations.append((seen, uv))
+            continue
+        cam = feet @ invert_pose(sparse.poses[i])[:3, :3].T + invert_pose(sparse.poses[i])[:3, 3]
+        z = np.maximum(cam[:, 2], 1e-9)
+        pix = cam[:, :2] / z[:, None] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+        inside = ((cam[:, 2] > 0) & (pix[:, 0] >= 0) & (pix[:, 0] < camera.width)
+                  & (pix[:, 1] >= 0) & (pix[:, 1] < camera.height))
+        observations.append((np.concatenate([seen, ids[inside]]),
+                             np.concatenate([uv, pix[inside]])))
+    return replace(sparse, points=np.concatenate([sparse.points, feet]),
+                   point_errors=np.concatenate([sparse.point_errors, np.zeros(len(feet))]),
+                   observations=tuple(observations))
 
 
 def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
@@ -176,7 +230,9 @@ def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
                              f"{features} features on it in the views (at least "
                              f"{opt.min_object_features} needed)")
     t = time.perf_counter()
-    dense = densify(sparse, images, opt.dense, None, (centre, roi.radius))
+    focus = _object_focus(sparse.points[on_object], roi, opt.focus_margin)
+    supported = _with_feet(sparse, np.nonzero(on_object)[0], table_z, camera)
+    dense = densify(supported, images, opt.dense, None, focus)
     timing["dense_s"] = time.perf_counter() - t
     t = time.perf_counter()
     fused = fuse(dense, sparse.poses, camera.matrix, camera.width, camera.height, opt.fusion)
@@ -199,8 +255,9 @@ def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
     cloud = OrientedCloud(cleaned.cloud.points, normals)
     timing["normals_s"] = time.perf_counter() - t
     t = time.perf_counter()
+    table = tuple(float(v) for v in (cleaned.table or plane))
     covered = coverage(cloud.points, cloud.normals, stack, camera.matrix, camera.width,
-                       camera.height, views=len(stack), table=cleaned.table or plane)
+                       camera.height, views=len(stack), table=table)
     timing["coverage_s"] = time.perf_counter() - t
     timing["total_s"] = time.perf_counter() - start
-    return PartialCloud(cloud, covered, features, counts, timing)
+    return PartialCloud(cloud, covered, features, table, counts, timing)

@@ -415,7 +415,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("what", choices=("stance", "correct"))
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--trials", type=int, default=20, help="trials per base error")
-    parser.add_argument("--views", type=int, default=4, help="wrist views (2–6)")
+    parser.add_argument("--views", type=int, default=None,
+                        help="wrist views (2–6; default 6 for stereo, neighbours 20° apart, "
+                             "4 for depth)")
     parser.add_argument("--levels", default=(0.01, 0.03, 0.05), type=float_list(3, "--levels"),
                         help="correct: three base errors (m; as many degrees × 100 of yaw)")
     parser.add_argument("--object", default="box")
@@ -430,6 +432,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="stance: the base's 1σ at the drive start, POSITION_M,ANGLE_RAD "
                              "(default 0.01,0.01745)")
     args = parser.parse_args(argv)
+    if args.views is None:
+        args.views = 6 if args.source == "stereo" else 4
     if not 2 <= args.views <= 6 or args.trials < 1 or min(args.start_sigma) < 0:
         print("error: --views must be 2–6, --trials ≥ 1, --start-sigma ≥ 0", file=sys.stderr)
         return 2
