@@ -8,16 +8,17 @@ cloud is expressed in that same believed map; the registration to the model then
 the offset. The table top is the horizontal plane z = ``table_z`` of the map.
 
 Perception's own stages, run over the few views (docs/perception.md, "Re-observation"):
-features, matching and triangulation with the given poses (:func:`perception.sfm.reconstruct`,
-without bundle adjustment: with a handful of views on a short arc the similarity that
-brings refined poses back onto the given ones is ill-conditioned and moved the cloud by
-2–4 mm; the views' relative poses come from the arm and are good), SGBM on the view pairs
-inside the region of interest (:func:`perception.dense.densify`), the voxel average (:func:`perception.fusion.fuse`,
-without its multi-view consistency check: with a handful of views one pair that matched
-badly leaves a wrong depth map that vetoes the object's good points — on an end-on box
-the check left 24 of 3000 object points), clean-up with the known table plane
-(:func:`perception.cloud.clean_cloud`), PCA normals (:func:`perception.fusion.surface_normals`)
-and the coverage estimate (:func:`perception.coverage.coverage`).
+features, matching and triangulation with the given poses
+(:func:`perception.sfm.reconstruct`, without bundle adjustment: with a handful of views on
+a short arc the similarity that brings refined poses back onto the given ones is
+ill-conditioned and moved the cloud by 2–4 mm); SGBM on the view pairs around the object's
+own features (:func:`perception.dense.densify`; support points below those features carry
+its crop and disparity range down to the table); the voxel average
+(:func:`perception.fusion.fuse`) without its multi-view consistency check (with a handful
+of views one pair that matched badly leaves a wrong depth map that vetoes the object's
+good points: on an end-on box it left 24 of 3000); clean-up with the known table plane
+(:func:`perception.cloud.clean_cloud`); PCA normals (:func:`perception.fusion.surface_normals`);
+the coverage estimate (:func:`perception.coverage.coverage`).
 
 Refusals raise :class:`ReobserveError` with ``reason`` one of :data:`REASONS`; malformed
 input raises :class:`perception.geometry.InputError`. Pure: numpy/OpenCV/pycolmap/Open3D

@@ -207,6 +207,7 @@ def correction_trial(
     rng: np.random.Generator,
     source: str = "depth",
     spread: float = math.radians(100.0),
+    view_error: tuple[float, float] = FK_NOISE,
 ) -> Trial:
     """One drive: the base stops at nominal ⊕ error while believing it is at nominal."""
     from grasp.recheck import recheck_grasp
@@ -222,7 +223,7 @@ def correction_trial(
     before = hand_error(grasp, eta_est, eta_true, mount)
     t_obs = time.perf_counter()
     if source == "stereo":
-        seen = observe_stereo(scene, cams, eta_true, eta_est, centre, FK_NOISE, rng)
+        seen = observe_stereo(scene, cams, eta_true, eta_est, centre, view_error, rng)
         if isinstance(seen, Exception):
             return Trial(*_err(error), *before, math.nan, math.nan, f"cloud:{seen.reason}",
                          True, 0.0, 0.0, time.perf_counter() - t_obs)
@@ -268,6 +269,7 @@ def bench_correct(
     seed: int = 0,
     source: str = "stereo",
     spread: float = math.radians(100.0),
+    view_error: tuple[float, float] = FK_NOISE,
 ) -> list[dict]:
     """Rows of the re-correction table per base error (see the module docstring). The
     stereo source renders 640 × 480 textured views (the wrist camera), the depth source
@@ -291,7 +293,7 @@ def bench_correct(
     noise = np.random.default_rng(seed + 1)  # depth noise, arm errors of the views
     rows = []
     stereo = source == "stereo"
-    config = SceneConfig(mesh, textured=stereo, texture_size=1024, seed=seed)
+    config = SceneConfig(mesh, textured=stereo, texture_size=2048, seed=seed)
     camera = CameraIntrinsics.default(640, 480) if stereo else CameraIntrinsics.default(320, 240)
     with Scene(config, camera) as scene:
         for level in levels:
@@ -313,6 +315,7 @@ def bench_correct(
                         noise,
                         source,
                         spread,
+                        view_error,
                     )
                 )
             rows.append(_summary(level, out))
@@ -424,6 +427,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--source", choices=SOURCES, default="stereo",
                         help="correct: the partial cloud from the RGB views (stereo, as on "
                              "the robot) or from rendered depth (the comparison)")
+    parser.add_argument("--view-error", default=FK_NOISE, type=float_list(2, "--view-error"),
+                        help="correct, stereo: each view's own arm-pose error, 1σ POSITION_M,"
+                             "ANGLE_RAD (default 0.0005,0.001745)")
     parser.add_argument("--spread", type=float, default=100.0,
                         help="correct: the wrist views' azimuth spread (degrees)")
     parser.add_argument("--seed", type=int, default=0)
@@ -434,8 +440,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.views is None:
         args.views = 6 if args.source == "stereo" else 4
-    if not 2 <= args.views <= 6 or args.trials < 1 or min(args.start_sigma) < 0:
-        print("error: --views must be 2–6, --trials ≥ 1, --start-sigma ≥ 0", file=sys.stderr)
+    if (not 2 <= args.views <= 6 or args.trials < 1 or min(args.start_sigma) < 0
+            or min(args.view_error) < 0):
+        print("error: --views must be 2–6, --trials ≥ 1, --start-sigma and --view-error ≥ 0",
+              file=sys.stderr)
         return 2
     if args.what == "stance":
         out = bench_stance(obj=args.object, seed=args.seed, start_sigma=args.start_sigma)
@@ -456,7 +464,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed,
-                             source=args.source, spread=math.radians(args.spread))
+                             source=args.source, spread=math.radians(args.spread),
+                             view_error=tuple(args.view_error))
     except (RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
