@@ -68,5 +68,6 @@ class PickSettings:
     planner_top: int = 10
     model_sigma: float = 0.003  # m, 1σ of the model's position in map (F3's model error)
     table_footprint: object = None  # behaviors.work.TableSpec of the known table, or None
+    correct_views: int = 4  # wrist views for the re-correction after the drive
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

@@ -8,6 +8,7 @@ place_failed, timeout, canceled."""
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -24,6 +25,7 @@ from .work import (
     drive_route,
     plan_grasps,
     plan_with_stance,
+    reobserve_correction,
 )
 
 R, W = Access.READ, Access.WRITE
@@ -57,6 +59,24 @@ def _drive(stage: Stage, goal: tuple[float, float, float], timeout: float, what:
                       i / len(route))
         out = yield stage.port.base_goto(pose, timeout)
         stage.require(out, "drive_failed", what)
+
+
+def _move_along(stage: Stage, start: np.ndarray, end: np.ndarray, arm: np.ndarray,
+                q_start, what: str, step: float = 0.015) -> Script:
+    """Move the tool from pose `start` to `end` (map, same orientation) along the line in
+    moves of at most `step` m: a Katana move runs every motor at its own speed, so one
+    long move leaves the line (docs/sim.md); each waypoint solved on the last one's
+    branch. StageFailed unreachable when a waypoint has no IK solution."""
+    s = stage.settings
+    n = max(1, int(math.ceil(np.linalg.norm(end[:3, 3] - start[:3, 3]) / step)))
+    q = q_start
+    for k in range(1, n + 1):
+        pose = np.array(end, dtype=float)
+        pose[:3, 3] = start[:3, 3] + (end[:3, 3] - start[:3, 3]) * k / n
+        q = geo.solve(pose, arm, s.arm_model, q)
+        if q is None:
+            raise stage.fail("unreachable", f"{what}: waypoint {k}/{n} out of reach")
+        yield from _move(stage, q, what)
 
 
 def _move(stage: Stage, joints, what: str) -> Script:
@@ -320,7 +340,7 @@ class Correct(Stage):
     the EKF's own error, is not wired: it needs a depth source on the camera's wire."""
 
     stage = "correct"
-    keys = {"grasp": W, "pose": R}
+    keys = {"grasp": W, "pose": R, "cloud": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -335,9 +355,18 @@ class Correct(Stage):
 
         s = self.settings
         grasp: PlannedGrasp = self.bb.get("grasp")
+        pose = np.asarray(grasp.pose, float)
+        note = "no view registration (no camera)"
+        if self.port.has_camera() and self.get("cloud") is not None:
+            fit = yield from self._reobserve()
+            if isinstance(fit, str):
+                note = fit
+            else:
+                pose, note = np.linalg.inv(fit[0]) @ pose, fit[1]
+        logging.getLogger("behaviors").info("correct: %s", note)
         here = _pose(self)
         stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
-        rc = recheck_grasp(grasp.pose, stance,
+        rc = recheck_grasp(pose, stance,
                            lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
@@ -346,11 +375,46 @@ class Correct(Stage):
             raise self.fail("unreachable", "from where the base stopped the re-fitted "
                             "grasp has no IK solution")
         self.bb.set("grasp", replace(grasp, pose=rc.pose, joints=tuple(float(v) for v in q)))
-        self.say(f"grasp fitted to the arm at the base's pose (tilt "
-                 f"{math.degrees(rc.tilt):.1f}°, turn {math.degrees(rc.reaim):.1f}°); "
-                 "no view registration (perception.register) yet", 1.0)
-        return
-        yield
+        self.say(f"{note}; grasp fitted to the arm (tilt {math.degrees(rc.tilt):.1f}°, "
+                 f"turn {math.degrees(rc.reaim):.1f}°)", 1.0)
+
+    def _reobserve(self) -> Script:
+        """Wrist views of the model's centre from here, then the fit in a worker; the
+        fit (T, line) or a line saying why there is none."""
+        s = self.settings
+        points, normals = self.bb.get("cloud")
+        centre = np.asarray(points, float).mean(axis=0)
+        arm = _arm_in_map(self)
+        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model,
+                                   s.correct_views, (s.orbit_min_distance, s.orbit_distance),
+                                   floor=float(centre[2]) + s.orbit_floor,
+                                   table=s.table_footprint, path_from=s.home)
+        if len(views) < 2:
+            return f"no view registration ({len(views)} views in reach)"
+        shots = []
+        for i, view in enumerate(views):
+            self.say(f"re-observing: view {i + 1}/{len(views)}", 0.5 * i / len(views))
+            yield from _move(self, s.home, "between re-observation views")
+            out = yield self.port.arm_move(view.joints, s.move_timeout)
+            if not out.ok:
+                continue
+            reached = out.value if out.value is not None else view.joints
+            shot = yield self.port.capture(s.camera_timeout)
+            frame = self.require(shot, "camera_failed", f"re-observation image {i + 1}")
+            shots.append((frame, geo.camera_pose(reached, arm, s.tool_from_camera,
+                                                 s.arm_model)))
+        yield from _move(self, s.home, "fold after re-observing")
+        if len(shots) < 2:
+            return f"no view registration ({len(shots)} images)"
+        table_z = (float(s.table_footprint.center[2]) if s.table_footprint is not None
+                   else float(np.min(np.asarray(points)[:, 2])))
+        job = ProcessJob(reobserve_correction, [f.image for f, _ in shots],
+                         shots[0][0].intrinsics, np.stack([c for _, c in shots]), points,
+                         normals, table_z, tuple(centre), 0.12, name="correct")
+        out = yield job
+        if not out.ok:
+            return f"no view registration: {out.message}"
+        return out.value
 
 
 class Approach(Stage):
@@ -376,7 +440,8 @@ class Approach(Stage):
         self.say("pre-grasp", 0.3)
         yield from _move(self, q_pre, "pre-grasp")
         self.say("grasp pose", 0.7)
-        yield from _move(self, q_at, "grasp pose")
+        yield from _move_along(self, geo.backed_off(grasp.pose, s.approach), grasp.pose, arm,
+                               q_pre, "grasp pose")
 
 
 class BackOff(Stage):

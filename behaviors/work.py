@@ -212,3 +212,37 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                          se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
                          approach, lift, spec, say)
     return eta, grasps
+
+
+def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
+                         points: np.ndarray, normals: np.ndarray, table_z: float,
+                         centre: Sequence[float], radius: float, say: Progress
+                         ) -> tuple[np.ndarray, str]:
+    """Wrist views taken after the drive (BGR images, camera poses in the map as the robot
+    believes it now) → the fit T (4×4, observed → model) of their partial cloud to the
+    model (docs/f3.md §3: perception.reobserve.partial_cloud, perception.register.register)
+    and a line saying it. A grasp planned on the model is reached at inv(T) · G in the
+    believed map. Failed("reobserve", reason) when the views give no cloud or the fit is
+    refused."""
+    from grasp import OrientedCloud
+    from perception.cloud import Roi
+    from perception.register import register
+    from perception.reobserve import partial_cloud
+    from perception.sfm import ReconstructionError
+
+    say(0.1, f"partial cloud from {len(images)} views")
+    try:
+        part = partial_cloud([np.ascontiguousarray(im[..., ::-1]) for im in images], intrinsics,
+                             np.asarray(poses, float),
+                             Roi(tuple(float(v) for v in centre), float(radius)), float(table_z))
+    except (ReconstructionError, ValueError) as exc:
+        raise Failed("reobserve", f"no partial cloud: {exc}") from None
+    say(0.6, f"registering {len(part.cloud)} points to the model")
+    reg = register(part.cloud, OrientedCloud(np.asarray(points, float),
+                                             np.asarray(normals, float)))
+    if not reg.ok:
+        raise Failed("reobserve", f"registration refused ({reg.reason}): {reg.message}")
+    t = np.asarray(reg.transform, float)
+    yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
+    return t, (f"registered {reg.points} points: shift ({t[0, 3] * 1000:.1f}, "
+               f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°")
