@@ -25,7 +25,7 @@ import py_trees
 import zenoh
 from py_trees.common import Status
 
-from behaviors.geometry import map_from_arm
+from behaviors.geometry import camera_pose, map_from_arm
 from behaviors.task import PickTask
 from behaviors.tree import Inputs, build_pick_tree
 from hardware.nodekit.payload import BadRequest, decode_object, number
@@ -105,7 +105,10 @@ class Daemon:
                                                 row["progress"], row["message"], row["error"]))
         self._pubs = {name: s.declare_publisher(key, encoding=JSON) for name, key in
                       (("state", k.state), ("pose", k.pose), ("tree", k.tree))}
+        self._pubs["image"] = s.declare_publisher(k.camera_image,
+                                                  encoding=zenoh.Encoding.IMAGE_PNG)
         self._entities += list(self._pubs.values())
+        self.io.on_frame = self._on_frame
         self._entities += [
             s.declare_queryable(k.pick, self._on_pick),
             s.declare_queryable(k.cancel, self._on_cancel),
@@ -114,6 +117,7 @@ class Daemon:
             s.declare_queryable(k.tree, self._on_tree),
             s.declare_queryable(k.history, self._on_history),
             s.declare_queryable(k.map, self._on_map),
+            s.declare_queryable(k.camera_view, self._on_view),
             self.io.arm.watch_alive(lambda ok: self.events.put(("alive", "arm", ok))),
         ]
         if self.io.base is not None:
@@ -240,6 +244,77 @@ class Daemon:
         self._reply(query, {"frame": "map", "table": self.config.table,
                             "workspace": {"min": list(self.config.workspace[0]),
                                           "max": list(self.config.workspace[1])}})
+
+    # ---- the wrist camera for a UI (docs/ui.md) -----------------------------------------
+
+    def camera_in_map(self) -> list[list[float]] | None:
+        """The wrist camera's pose in map as the robot believes it: the EKF's base pose ·
+        base_from_plate · FK(current joints) · tool_from_camera (hand-eye); None without
+        the arm's joints."""
+        st = self.io.arm_state() if self.io is not None else None
+        joints = None if st is None else st.get("joints")
+        if not joints or len(joints) < 5:
+            return None
+        sset = self.config.settings
+        arm = map_from_arm(self._pose()[0], sset.base_from_plate, sset.arm_model)
+        T = camera_pose(np.asarray(joints[:5], float), arm, sset.tool_from_camera,
+                        sset.arm_model)
+        return np.asarray(T).round(6).tolist()
+
+    def _frame_meta(self, frame: Any) -> dict[str, Any]:
+        i = frame.intrinsics
+        table = self.config.table
+        return {"stamp": frame.stamp, "width": i.width, "height": i.height, "fx": i.fx,
+                "fy": i.fy, "cx": i.cx, "cy": i.cy, "frame": "map",
+                "map_from_camera": self.camera_in_map(),
+                "table_z": None if table is None else float(table["center"][2]),
+                "task": self.active.task if self.active is not None else None}
+
+    def _on_frame(self, frame: Any) -> None:
+        """A stage's image (tick thread): `camera/image` with its believed pose, encoded
+        and put off the tick thread."""
+        meta = self._frame_meta(frame)
+        threading.Thread(target=self._put_image, args=(frame.image, meta), daemon=True,
+                         name="camera-image").start()
+
+    def _put_image(self, image: np.ndarray, meta: dict[str, Any]) -> None:
+        import cv2
+
+        ok, png = cv2.imencode(".png", image)
+        if ok:
+            try:
+                self._pubs["image"].put(png.tobytes(), attachment=_dumps(meta))
+            except zenoh.ZError as exc:
+                log.info("camera image not published: %s", exc)
+
+    def _on_view(self, query: zenoh.Query) -> None:
+        """`camera/view`: a fresh wrist image (PNG) with its intrinsics, believed
+        `map_from_camera` and `table_z` in the attachment; answered from a thread."""
+        if self.io is None or self.io.camera is None:
+            self._reply(query, {"error": "camera_absent", "message": "this robot has no "
+                                "camera"}, ok=False)
+            return
+        pending = self.io.camera.capture_async(5.0)
+
+        def answer() -> None:
+            import cv2
+
+            from hardware.camera.client import CaptureError
+            try:
+                frame = pending.result(6.0)
+                meta = self._frame_meta(frame)
+                ok, png = cv2.imencode(".png", frame.image)
+                if not ok:
+                    raise CaptureError("the image could not be encoded")
+                query.reply(query.key_expr, png.tobytes(), encoding=zenoh.Encoding.IMAGE_PNG,
+                            attachment=_dumps(meta))
+                query.drop()
+            except CaptureError as exc:
+                self._reply(query, {"error": "camera_failed", "message": str(exc)}, ok=False)
+            except zenoh.ZError as exc:
+                log.info("camera view not delivered: %s", exc)
+
+        threading.Thread(target=answer, daemon=True, name="camera-view").start()
 
     def _reply(self, query: zenoh.Query, body: dict[str, Any], ok: bool = True) -> None:
         try:
@@ -538,6 +613,18 @@ class Daemon:
             return "fault"
         return "busy" if self.active is not None else "idle"
 
+    def _robot_extras(self) -> dict[str, Any]:
+        """What a UI shows besides the contract's fields: the battery (V, from the base
+        node; None without one) and the arm (joints rad, moving)."""
+        assert self.io is not None
+        arm = self.io.arm_state() or {}
+        base = self.io.base_state() or {}
+        volts = base.get("battery")
+        return {"battery": {"voltage": float(volts) if isinstance(volts, (int, float))
+                            else None},
+                "arm": {"joints": arm.get("joints"), "moving": arm.get("moving"),
+                        "gripper": (arm.get("gripper") or {}).get("open_fraction")}}
+
     def tick_rate(self) -> float:
         """Ticks per second over the last ~2 s."""
         t = [x for x in self.ticks if x >= time.monotonic() - 2.0]
@@ -551,7 +638,8 @@ class Daemon:
             self._pubs["state"].put(_dumps({
                 "mode": state[0], "task": state[1], "drivers": self.gate.health(),
                 "estop": self.gate.engaged, "faults": self.gate.down(),
-                "tick_hz": round(self.tick_rate(), 2), "stamp": time.time()}))
+                "tick_hz": round(self.tick_rate(), 2), **self._robot_extras(),
+                "stamp": time.time()}))
         if now - self._last["pose"] >= POSE_PERIOD:
             self._last["pose"] = now
             (x, y, th), cov = self._pose()

@@ -28,6 +28,8 @@ class TaskKeys:
     tree = property(lambda self: f"{self.root}/tree")
     history = property(lambda self: f"{self.root}/task/history")
     map = property(lambda self: f"{self.root}/map")
+    camera_image = property(lambda self: f"{self.root}/camera/image")  # orbit images, for a UI
+    camera_view = property(lambda self: f"{self.root}/camera/view")  # a fresh image + its pose
 
     def model(self, task: str) -> str:
         return f"{self.root}/task/model/{task}"

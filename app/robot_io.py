@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -58,17 +58,26 @@ class ArmPending:
 
 
 class CapturePending:
-    def __init__(self, pending: PendingCapture) -> None:
+    """A capture in flight; `on_frame(frame)` is called once with a good image (e.g. to
+    publish it on `camera/image` for a UI)."""
+
+    def __init__(self, pending: PendingCapture, on_frame: Callable[[Any], None] | None = None
+                 ) -> None:
         self.pending, self.progress, self.message = pending, 0.0, ""
+        self.on_frame, self._told = on_frame, False
 
     def done(self) -> bool:
         return self.pending.done()
 
     def outcome(self) -> Outcome:
         try:
-            return Outcome(True, self.pending.result(0.0))
+            frame = self.pending.result(0.0)
         except CaptureError as exc:
             return Outcome(False, None, "camera_failed", str(exc))
+        if self.on_frame is not None and not self._told:
+            self._told = True
+            self.on_frame(frame)
+        return Outcome(True, frame)
 
     def cancel(self) -> None:
         pass  # a capture moves nothing; its answer is ignored
@@ -173,6 +182,7 @@ class RobotIO:
         self.base = BaseLink(session, robot, base_start) if base else None
         self.camera = CameraClient(session, robot) if camera else None
         self.workspace = workspace
+        self.on_frame: Callable[[Any], None] | None = None  # every image a stage captured
 
     def close(self) -> None:
         self.arm.close()
@@ -236,6 +246,10 @@ class RobotIO:
                            f"beyond the {BaseLink.MAX_GOAL:g} m the daemon drives at once")
         return BasePending(self.base, rel, timeout)
 
+    def base_state(self) -> dict[str, Any] | None:
+        """The base node's latest state (battery V, motors, stall bits), None without one."""
+        return None if self.base is None else self.base.client.state(timeout=0.0)
+
     def base_stop(self) -> None:
         if self.base is not None:
             self.base.client.send_async("estop" if self.gate.engaged else "stop", {}, 5.0)
@@ -248,7 +262,7 @@ class RobotIO:
     def capture(self, timeout: float) -> Pending:
         if self.camera is None:
             return refused("camera_absent", "this robot has no camera")
-        return CapturePending(self.camera.capture_async(timeout))
+        return CapturePending(self.camera.capture_async(timeout), self.on_frame)
 
     # ---- all ----------------------------------------------------------------------------
 

@@ -72,8 +72,14 @@ def serve(path: str | Path) -> int:
     return 0
 
 
-TABLET_QUERIES = ("robot/*/task/*", "robot/*/task/status/*", "robot/*/estop")
-TABLET_READS = ("robot/*/state", "robot/*/task/status/*")
+# Exactly what the tablet page uses (docs/ui.md), all of it the daemon's; nothing of the
+# drivers (arm/*, base/*, camera/capture).
+TABLET_QUERIES = ("robot/*/task/pick", "robot/*/task/cancel", "robot/*/task/history",
+                  "robot/*/task/status/*", "robot/*/estop", "robot/*/map", "robot/*/tree",
+                  "robot/*/camera/view")
+TABLET_READS = ("robot/*/state", "robot/*/pose", "robot/*/task/status/*", "robot/*/tree",
+                "robot/*/task/model/*", "robot/*/camera/image")
+TABLET_ALIVE = ("robot/*/app/alive",)  # the daemon's liveliness token
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
 
@@ -82,8 +88,8 @@ def acl_config(listen: list[str], dictionary_file: str, robot_users: list[str],
                tablet_users: list[str], tls: dict | None = None) -> dict:
     """A router configuration (Zenoh's schema, as a dict to write as JSON/JSON5): default
     deny; the robot's users (daemon, driver nodes) may do anything under robot/**; the
-    tablet's users may query the task interface and the e-stop and read state and task
-    status, nothing else; every link authenticates with user/password from
+    tablet's users may do what the tablet page needs (TABLET_QUERIES, TABLET_READS, the
+    daemon's liveliness token), nothing else, nothing of the drivers; every link authenticates with user/password from
     `dictionary_file` (lines user:password); `tls`: the transport/link/tls section for
     mTLS (root_ca_certificate, listen_certificate, listen_private_key, enable_mtls)."""
     cfg: dict = {
@@ -105,13 +111,19 @@ def acl_config(listen: list[str], dictionary_file: str, robot_users: list[str],
                  "messages": ["declare_subscriber"], "key_exprs": list(TABLET_READS)},
                 {"id": "tablet-receive", "permission": "allow", "flows": ["egress"],
                  "messages": ["put"], "key_exprs": list(TABLET_READS)},
+                {"id": "tablet-watch", "permission": "allow", "flows": ["ingress"],
+                 "messages": ["declare_liveliness_subscriber", "liveliness_query"],
+                 "key_exprs": list(TABLET_ALIVE)},
+                {"id": "tablet-alive", "permission": "allow", "flows": ["egress"],
+                 "messages": ["liveliness_token", "reply"], "key_exprs": list(TABLET_ALIVE)},
             ],
             "subjects": [{"id": "robot", "usernames": robot_users},
                          {"id": "tablet", "usernames": tablet_users}],
             "policies": [
                 {"id": "robot", "rules": ["robot-all"], "subjects": ["robot"]},
                 {"id": "tablet", "rules": ["tablet-ask", "tablet-answers", "tablet-subscribe",
-                                           "tablet-receive"], "subjects": ["tablet"]},
+                                           "tablet-receive", "tablet-watch", "tablet-alive"],
+                 "subjects": ["tablet"]},
             ],
         },
     }

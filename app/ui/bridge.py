@@ -106,7 +106,7 @@ class Bridge:
         self._latest = _Latest()
         self._daemon_alive = False
         self._closed = False
-        self._image: dict[str, Any] | None = None  # the last camera view, for taps
+        self._images: dict[str, dict[str, Any]] = {}  # recent images' meta by id, for taps
         self._subs = [
             self.session.declare_subscriber(f"{self._prefix}/state", self._on("state")),
             self.session.declare_subscriber(f"{self._prefix}/pose", self._on("pose")),
@@ -166,7 +166,18 @@ class Bridge:
             except (UnicodeDecodeError, json.JSONDecodeError):
                 meta = {}
         png = base64.b64encode(sample.payload.to_bytes()).decode("ascii")
-        self._emit({"type": "image", "data": {"png": png, "meta": meta}})
+        self._emit({"type": "image", "data": {"png": png, "meta": meta,
+                                              "image": self._remember(meta)},
+                    "received": time.time()})
+
+    def _remember(self, meta: dict[str, Any]) -> str:
+        """An id for an image whose meta a later tap (op ``pixel``) refers to."""
+        key = uuid.uuid4().hex[:10]
+        with self._lock:
+            self._images[key] = meta
+            while len(self._images) > 64:
+                self._images.pop(next(iter(self._images)))
+        return key
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self._daemon_alive = sample.kind == zenoh.SampleKind.PUT
@@ -229,10 +240,9 @@ class Bridge:
                     meta = json.loads(sample.attachment.to_bytes())
                 except (UnicodeDecodeError, json.JSONDecodeError):
                     meta = {}
-            self._image = meta
             return {"ok": True, "data": {
                 "png": base64.b64encode(raw).decode("ascii"),
-                "meta": meta,
+                "meta": meta, "image": self._remember(meta),
             }}
         try:
             return {"ok": True, "data": json.loads(raw)}
@@ -240,11 +250,16 @@ class Bridge:
             return {"ok": False, "data": {"error": "failed", "message": "unreadable reply"}}
 
     def _pixel(self, payload: dict[str, Any]) -> dict[str, Any]:
-        """A tap on the last camera view → the table point under it (map frame)."""
-        meta = self._image
+        """A tap at (u, v) px on image ``image`` (a camera view or an orbit image) → the
+        table point under it (map frame)."""
+        with self._lock:
+            meta = self._images.get(str(payload.get("image")))
         if not meta:
             return {"ok": False, "data": {"error": "bad_request",
-                                          "message": "no camera view yet"}}
+                                          "message": "that camera image is gone; take a new one"}}
+        if meta.get("map_from_camera") is None or meta.get("table_z") is None:
+            return {"ok": False, "data": {"error": "bad_request", "message":
+                                          "this image has no camera pose or table height"}}
         try:
             cam = Pinhole(int(meta["width"]), int(meta["height"]), float(meta["fx"]),
                           float(meta["fy"]), float(meta["cx"]), float(meta["cy"]))

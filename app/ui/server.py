@@ -16,6 +16,7 @@ import asyncio
 import json
 import mimetypes
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -145,6 +146,8 @@ class UiServer:
         async def sender() -> None:
             while True:
                 msg = await outbox.get()
+                if "received" in msg:  # how old it is now: a replayed sample is not fresh
+                    msg = dict(msg, age=max(time.time() - msg["received"], 0.0))
                 await ws.send(json.dumps(msg))
 
         return asyncio.ensure_future(sender())

@@ -50,7 +50,7 @@ def robot_side(router):
     def publish() -> None:
         while not stop.is_set():
             session.put(f"robot/{ROBOT}/state", json.dumps({"mode": "idle"}))
-            session.put(f"robot/{ROBOT}/pose", json.dumps({"x": 0}))
+            session.put(f"robot/{ROBOT}/arm/state", json.dumps({"joints": []}))
             stop.wait(0.05)
 
     th = threading.Thread(target=publish, daemon=True)
@@ -93,7 +93,7 @@ def test_tablet_cannot_reach_the_arm_or_read_other_keys(router, robot_side):
         assert _ask(tablet, f"robot/{ROBOT}/arm/cmd/move") == []
         tablet.put(f"robot/{ROBOT}/arm/cmd/move", b'{"joints": [0, 0, 0, 0, 0]}')
         got: list[bytes] = []
-        sub = tablet.declare_subscriber(f"robot/{ROBOT}/pose",
+        sub = tablet.declare_subscriber(f"robot/{ROBOT}/arm/state",
                                         lambda s: got.append(s.payload.to_bytes()))
         time.sleep(0.5)  # the publisher puts every 50 ms: nothing must arrive
         sub.undeclare()

@@ -8,8 +8,12 @@ const ui = {
   ws: null, connected: false, daemon: false, loggedIn: false, needLogin: false,
   state: null, stateAt: 0, pose: null, status: null, map: null, model: null,
   object: null, place: null, markMode: "object", req: 0, pending: new Map(),
-  backoff: 500, view: { yaw: 0.6, pitch: 0.5 },
+  backoff: 500, view: { yaw: 0.6, pitch: 0.5 }, cameraImage: null, tree: null,
 };
+// Measurements read by app/ui/bench.py and the browser tests: for each state sample,
+// the wall time (ms) from the daemon's stamp to the DOM showing it; the e-stop tap's time.
+window.uiProbe = { stateLatencyMs: [], estopTapAt: null, lastStamp: null };
+const wallMs = () => performance.timeOrigin + performance.now();
 
 // ---- the link -------------------------------------------------------------------------
 function connect() {
@@ -44,18 +48,29 @@ function handle(msg) {
   switch (msg.type) {
     case "hello":
       ui.needLogin = d.login_required; ui.loggedIn = !d.login_required;
-      $("login").classList.toggle("hidden", !ui.needLogin);
+      if (ui.needLogin && ui.creds) send({ type: "login", ...ui.creds }); // after a drop
+      $("login").classList.toggle("hidden", !ui.needLogin || !!ui.creds);
       if (ui.loggedIn) onLoggedIn();
       break;
     case "login":
       $("login-message").textContent = d.message || "";
       if (d.ok) { ui.loggedIn = true; $("login").classList.add("hidden"); onLoggedIn(); }
+      else { ui.creds = null; $("login").classList.remove("hidden"); }
       break;
     case "link": ui.daemon = !!d.daemon; break;
-    case "state": ui.state = d; ui.stateAt = performance.now(); break;
+    case "state": // a replayed sample arrives with its age: it is not fresh
+      ui.state = d; ui.stateAt = performance.now() - 1000 * (msg.age || 0);
+      render();
+      if (!msg.age || msg.age < 0.5) {
+        const p = window.uiProbe; p.lastStamp = d.stamp;
+        p.stateLatencyMs.push(wallMs() - 1000 * d.stamp);
+        if (p.stateLatencyMs.length > 2000) p.stateLatencyMs.shift();
+      }
+      $("mode").dataset.stamp = String(d.stamp);
+      return;
     case "pose": ui.pose = d; break;
     case "status": ui.status = d; break;
-    case "tree": $("tree").textContent = d.text || JSON.stringify(d, null, 1); break;
+    case "tree": ui.tree = d; drawTree(); break;
     case "model": ui.model = d; drawModel(); break;
     case "image": addOrbitImage(d); break;
     case "reply": {
@@ -88,11 +103,14 @@ function render() {
   mode.textContent = isLive ? m : "unknown";
   mode.className = "pill mode " + (isLive ? m : "stale");
   $("estop").classList.toggle("latched", isLive && m === "estop");
+  $("latched").classList.toggle("hidden", !(isLive && m === "estop"));
+  $("release").disabled = !(isLive && m === "estop");
+  document.body.classList.toggle("not-live", !isLive);
   const drv = ui.state && ui.state.drivers ? ui.state.drivers : {};
   $("drivers").textContent = `arm ${drv.arm ? "ok" : "down"} · base ${drv.base ? "ok" : "down"}`;
   $("drivers").className = "pill " + (!isLive ? "stale" : drv.arm && drv.base ? "good" : "bad");
   const bat = ui.state && ui.state.battery;
-  $("battery").textContent = bat && bat.voltage != null ? `battery ${bat.voltage.toFixed(1)} V` : "battery ?";
+  $("battery").textContent = bat && bat.voltage != null ? `battery ${bat.voltage.toFixed(1)} V` : "battery —";
   $("battery").classList.toggle("stale", !isLive);
   const st = ui.status;
   $("task-state").textContent = st ? st.state : "none";
@@ -109,7 +127,8 @@ function render() {
       `θ ${ui.pose.theta.toFixed(3)} rad.`;
   }
   const arm = ui.state && ui.state.arm;
-  $("arm-text").textContent = arm && arm.joints ? `Arm joints (rad): ${arm.joints.map((q) => q.toFixed(2)).join(", ")}` : "";
+  $("arm-text").textContent = arm && arm.joints ? `Arm joints (rad): ${arm.joints.map((q) => q.toFixed(2)).join(", ")}` +
+    (arm.moving ? " · moving" : " · still") + (arm.gripper != null ? ` · gripper ${Math.round(100 * arm.gripper)} % open` : "") : "arm joints —";
   drawMap($("map"), false);
   drawMap($("table-view"), true);
 }
@@ -120,8 +139,16 @@ function mapFrame(canvas, zoomTable) {
   const t = ui.map && ui.map.table;
   let cx = 0, cy = 0, span = 4;
   if (zoomTable && t) { cx = t.center[0]; cy = t.center[1]; span = Math.max(t.size[0], t.size[1]) * 1.4; }
-  else if (ui.map && ui.map.room) { cx = ui.map.room.center[0]; cy = ui.map.room.center[1]; span = Math.max(...ui.map.room.size); }
-  const s = Math.min(canvas.width, canvas.height) / span;
+  else { // the room around the table, the base and the marks (at least 3 m across)
+    const xs = [], ys = [];
+    if (t) { xs.push(t.center[0] - t.size[0] / 2, t.center[0] + t.size[0] / 2); ys.push(t.center[1] - t.size[1] / 2, t.center[1] + t.size[1] / 2); }
+    for (const p of [ui.pose && [ui.pose.x, ui.pose.y], ui.object, ui.place]) if (p) { xs.push(p[0]); ys.push(p[1]); }
+    if (xs.length) {
+      cx = (Math.min(...xs) + Math.max(...xs)) / 2; cy = (Math.min(...ys) + Math.max(...ys)) / 2;
+      span = Math.max(3, 1.3 * Math.max(Math.max(...xs) - Math.min(...xs), (Math.max(...ys) - Math.min(...ys)) * canvas.width / canvas.height));
+    }
+  }
+  const s = canvas.width / span;
   // map x → right, map y → up on the screen (REP-103: x forward, y left, seen from above)
   return {
     s, toPx: (x, y) => [canvas.width / 2 + (x - cx) * s, canvas.height / 2 - (y - cy) * s],
@@ -157,7 +184,23 @@ function drawMap(canvas, zoomTable) {
   };
   mark(ui.object, "#c62828", false);
   mark(ui.place, "#1e7d32", true);
+  // the scale: a bar of a round length, and the map axes
+  const nice = [0.05, 0.1, 0.2, 0.25, 0.5, 1, 2, 5].find((v) => v * f.s >= canvas.width / 8) || 5;
+  const x0 = 14, y0 = canvas.height - 16;
+  g.strokeStyle = g.fillStyle = "#111827"; g.lineWidth = 3; g.font = "16px system-ui";
+  g.beginPath(); g.moveTo(x0, y0); g.lineTo(x0 + nice * f.s, y0); g.moveTo(x0, y0 - 6); g.lineTo(x0, y0 + 4);
+  g.moveTo(x0 + nice * f.s, y0 - 6); g.lineTo(x0 + nice * f.s, y0 + 4); g.stroke();
+  g.fillText(nice >= 1 ? `${nice} m` : `${Math.round(nice * 1000)} mm`, x0 + nice * f.s + 8, y0 + 5);
+  const ax = canvas.width - 60, ay = canvas.height - 16;
+  g.beginPath(); g.moveTo(ax, ay); g.lineTo(ax + 36, ay); g.moveTo(ax, ay); g.lineTo(ax, ay - 36); g.stroke();
+  g.fillText("x", ax + 40, ay + 5); g.fillText("y", ax - 4, ay - 42);
 }
+
+// Client (CSS px) coordinates of a map point on a map canvas: for tests and tools.
+window.uiProbe.mapToClient = (id, x, y) => {
+  const c = $(id), r = c.getBoundingClientRect(), [px, py] = mapFrame(c, id === "table-view").toPx(x, y);
+  return [r.left + px * r.width / c.width, r.top + py * r.height / c.height];
+};
 
 function tableZ() { const t = ui.map && ui.map.table; return t ? t.center[2] : 0; }
 
@@ -179,16 +222,23 @@ $("camera").addEventListener("pointerdown", async (ev) => {
   const img = ev.currentTarget; if (!img.naturalWidth) return;
   const r = img.getBoundingClientRect();
   const u = (ev.clientX - r.left) * (img.naturalWidth / r.width), v = (ev.clientY - r.top) * (img.naturalHeight / r.height);
+  await tapImage(ui.cameraImage, u, v);
+});
+
+async function tapImage(image, u, v) {
+  if (!image) { toast("take a camera image first"); return; }
   try {
-    const rep = await request("pixel", { u, v });
+    const rep = await request("pixel", { image, u, v });
     if (rep.ok) setMark(rep.data.position); else toast(rep.data.message);
   } catch (e) { toast(e.message); }
-});
+}
+
+function showCamera(d) { $("camera").src = `data:image/png;base64,${d.png}`; ui.cameraImage = d.image; }
 
 $("refresh-view").addEventListener("click", async () => {
   try {
     const rep = await request("view");
-    if (rep.ok) $("camera").src = `data:image/png;base64,${rep.data.png}`; else toast(rep.data.message || rep.data.error);
+    if (rep.ok) showCamera(rep.data); else toast(rep.data.message || rep.data.error);
   } catch (e) { toast(e.message); }
 });
 
@@ -216,7 +266,8 @@ async function estop(engage) {
     if (!rep.ok) toast(`e-stop: ${rep.data.message || rep.data.error}`);
   } catch (e) { toast(`e-stop not confirmed: ${e.message}`); }
 }
-$("estop").addEventListener("pointerdown", () => estop(true)); // on touch, not on release
+$("estop").addEventListener("pointerdown", () => { window.uiProbe.estopTapAt = wallMs(); estop(true); }); // on touch
+$("estop").addEventListener("keydown", (e) => { if (e.key === "Enter" || e.key === " ") estop(true); });
 $("release").addEventListener("click", () => estop(false));
 $("cancel").addEventListener("click", async () => {
   if (!ui.status) return;
@@ -231,8 +282,27 @@ function addOrbitImage(d) {
   if (!d.png) return;
   const img = document.createElement("img");
   img.src = `data:image/png;base64,${d.png}`;
+  img.alt = "orbit image"; img.title = "tap to use it on the Pick screen";
+  img.addEventListener("click", () => { showCamera(d); showTab("pick"); });
   const box = $("orbit"); box.prepend(img);
   while (box.children.length > 24) box.lastChild.remove();
+  $("orbit-count").textContent = `${++ui.orbitCount} images`;
+  if (d.meta && d.meta.map_from_camera) showCamera(d); // the latest wrist image, for taps
+}
+ui.orbitCount = 0;
+
+function drawTree() {
+  const box = $("tree"), d = ui.tree;
+  box.replaceChildren();
+  if (!d || !d.nodes || !d.nodes.length) { box.textContent = "no tree yet"; return; }
+  for (const n of d.nodes) {
+    const row = document.createElement("div");
+    row.className = `node ${n.status.toLowerCase()}`; row.style.paddingLeft = `${n.depth * 18 + 6}px`;
+    row.dataset.status = n.status;
+    const mark = { SUCCESS: "✓", FAILURE: "✕", RUNNING: "●", INVALID: "·" }[n.status] || "?";
+    row.textContent = `${mark} ${n.name}${n.feedback ? " — " + n.feedback : ""}`;
+    box.append(row);
+  }
 }
 
 function drawModel() {
@@ -297,7 +367,7 @@ function showTab(name) {
   for (const b of document.querySelectorAll(".tab")) b.classList.toggle("active", b.dataset.tab === name);
   for (const p of document.querySelectorAll(".panel")) p.classList.toggle("active", p.id === `tab-${name}`);
   if (name === "history") loadHistory();
-  if (name === "follow") drawModel();
+  if (name === "follow") { drawModel(); drawTree(); }
 }
 for (const b of document.querySelectorAll(".tab")) b.addEventListener("click", () => showTab(b.dataset.tab));
 
@@ -309,7 +379,8 @@ function toast(text) {
 
 $("login-form").addEventListener("submit", (ev) => {
   ev.preventDefault();
-  send({ type: "login", user: $("login-user").value, password: $("login-password").value });
+  ui.creds = { user: $("login-user").value, password: $("login-password").value }; // memory only
+  send({ type: "login", ...ui.creds });
 });
 
 connect();
