@@ -8,10 +8,11 @@ cloud is expressed in that same believed map; the registration to the model then
 the offset. The table top is the horizontal plane z = ``table_z`` of the map.
 
 Perception's own stages, run over the few views (docs/perception.md, "Re-observation"):
-features, matching and triangulation with the given poses
-(:func:`perception.sfm.reconstruct`, without bundle adjustment: with a handful of views on
-a short arc the similarity that brings refined poses back onto the given ones is
-ill-conditioned and moved the cloud by 2–4 mm); SGBM on the view pairs around the object's
+features, matching, triangulation with the given poses and bundle adjustment
+(:func:`perception.sfm.reconstruct`), then :func:`regauge`: the similarity that brings the
+refined poses back onto the given ones is fitted to their orientations as well as their
+centres (from the centres alone, as the orbit pipeline does, it is loose about the line
+through a few views on a short arc and moved the cloud by 2–4 mm); SGBM on the view pairs around the object's
 own features (:func:`perception.dense.densify`; support points below those features carry
 its crop and disparity range down to the table); the voxel average
 (:func:`perception.fusion.fuse`) without its multi-view consistency check (with a handful
@@ -72,7 +73,7 @@ class ReobserveOptions:
     ROI's centre in front of and inside at least ``min_looking`` of the views;
     ``focus_margin`` (m) around the object's sparse features for the dense stage."""
 
-    sfm: SfmOptions = field(default_factory=lambda: SfmOptions(refine_poses=False))
+    sfm: SfmOptions = field(default_factory=SfmOptions)
     dense: DenseOptions = field(default_factory=DenseOptions)
     fusion: FusionOptions = field(default_factory=lambda: FusionOptions(consistency=False))
     cleanup: CleanupOptions = field(default_factory=CleanupOptions)
@@ -159,6 +160,26 @@ def _object_focus(features: Array, roi: Roi, margin: float) -> tuple[Array, floa
     return middle, min(reach, roi.radius)
 
 
+def regauge(sparse: SparseModel, given: Array) -> SparseModel:
+    """``sparse`` moved by the similarity that best maps its (bundle-adjusted) poses onto
+    the ``given`` ones, orientations and centres both: the rotation from the views' own
+    orientations (the centres of a few views on a short arc leave it loose about the line
+    through them), then scale and shift from the centres (least squares)."""
+    ok = sparse.registered
+    refined, target = sparse.poses[ok], given[ok]
+    u, _, vt = np.linalg.svd(np.einsum("nij,nkj->ik", target[:, :3, :3], refined[:, :3, :3]))
+    turn = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    c, g = refined[:, :3, 3], target[:, :3, 3]
+    cm, gm = c.mean(axis=0), g.mean(axis=0)
+    rc = (c - cm) @ turn.T
+    scale = float(np.sum(rc * (g - gm)) / max(float(np.sum(rc**2)), 1e-12))
+    shift = gm - scale * turn @ cm
+    poses = sparse.poses.copy()
+    poses[ok, :3, :3] = turn @ refined[:, :3, :3]
+    poses[ok, :3, 3] = scale * c @ turn.T + shift
+    return replace(sparse, poses=poses, points=scale * sparse.points @ turn.T + shift)
+
+
 def _with_feet(sparse: SparseModel, on_object: NDArray[np.int64], table_z: float,
                camera: CameraIntrinsics, fractions: Sequence[float] = (0.0, 0.25, 0.5, 0.75)
                ) -> SparseModel:
@@ -220,6 +241,8 @@ def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
         reason = "no-overlap" if exc.reason == "no-overlap" else exc.reason
         raise ReobserveError(reason, str(exc).replace("images do not", "views do not")
                              ) from None
+    if opt.sfm.refine_poses:
+        sparse = regauge(sparse, stack)
     timing.update(sparse.timing)
     timing["sfm_s"] = time.perf_counter() - start
     plane = (0.0, 0.0, 1.0, -float(table_z))
