@@ -22,8 +22,9 @@ from typing import Any
 from common.cli import OneLineParser, bounded_float
 
 from .arm import ArmState, Katana
-from .errors import BadPortUrl, DeviceLost, KatanaError, TargetOutOfRange
+from .errors import DeviceLost, KatanaError, TargetOutOfRange
 from .model import ArmModel, load_model
+from .options import add_model, add_read_timeout, open_arm
 
 EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
 
@@ -39,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Drive a Katana arm over its serial link.",
     )
     ap.add_argument("--port", required=True, help="serial URL (device, pty, socket://, loop://)")
-    ap.add_argument("--model", help="arm model TOML (default: the packaged 6M180)")
+    add_model(ap)
     ap.add_argument(
         "--timeout",
         type=bounded_float(0.0, 3600.0),
@@ -47,13 +48,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help="how long a move, calibration or gripper action may take",
     )
-    ap.add_argument(
-        "--read-timeout",
-        type=bounded_float(0.0, 60.0),
-        default=0.3,
-        metavar="S",
-        help="reply timeout per serial exchange (default 0.3 s, as KNI)",
-    )
+    add_read_timeout(ap)
     sub = ap.add_subparsers(
         dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
     )
@@ -124,9 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"katana: target out of range: {e}", file=sys.stderr)
             return EXIT_USAGE
     try:
-        arm = Katana.open(args.port, model=model, timeout=args.read_timeout)
-    except BadPortUrl as e:
-        ap.error(f"--port: {e}")
+        arm = open_arm(ap, args, model)
     except DeviceLost as e:
         return _fail(f"cannot use port {args.port}: {e}", e, as_json)
     try:

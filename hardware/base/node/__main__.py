@@ -13,14 +13,20 @@ when the base cannot be opened or does not answer at start, 2 on bad arguments.
 
 from __future__ import annotations
 
-import logging
 import sys
 from collections.abc import Sequence
 
 import serial
 
 from common.cli import OneLineParser, bounded_float
-from hardware.nodekit import runtime, zenoh_config
+from hardware.nodekit import zenoh_config
+from hardware.nodekit.cli import (
+    add_heartbeat_timeout,
+    add_verbose,
+    node_parser,
+    run_node,
+    setup_logging,
+)
 
 from ..driver import PioneerBase
 from ..errors import BaseError
@@ -29,13 +35,9 @@ from .server import BaseNode, NodeConfig
 
 
 def _parser() -> OneLineParser:
-    ap = OneLineParser(
-        prog="python -m hardware.base.node",
-        description="Serve a Pioneer base on Zenoh (docs/base.md).",
+    ap = node_parser(
+        "python -m hardware.base.node", "Serve a Pioneer base on Zenoh (docs/base.md).", "base"
     )
-    ap.add_argument("--port", required=True, help="serial URL of the base")
-    ap.add_argument("--robot", required=True, help="robot name: keys robot/NAME/base/...")
-    zenoh_config.add_arguments(ap)
     ap.add_argument(
         "--odom-rate",
         type=bounded_float(0.0, 100.0),
@@ -50,13 +52,7 @@ def _parser() -> OneLineParser:
         metavar="S",
         help="stop the base S s after the last cmd_vel (default 0.6, as RosAria)",
     )
-    ap.add_argument(
-        "--heartbeat-timeout",
-        type=bounded_float(0.0, 60.0, low_open=False),
-        default=1.0,
-        metavar="S",
-        help="stop a goto after S s without its client's heartbeat (0: off)",
-    )
+    add_heartbeat_timeout(ap, "stop a goto after S s without its client's heartbeat (0: off)")
     ap.add_argument(
         "--silence-timeout",
         type=bounded_float(0.0, 60.0),
@@ -64,17 +60,14 @@ def _parser() -> OneLineParser:
         metavar="S",
         help="the base is lost (and reconnected) after S s without a SIP",
     )
-    ap.add_argument("-v", "--verbose", action="store_true")
+    add_verbose(ap)
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-    )
+    setup_logging(args.verbose)
     try:
         keys = BaseKeys(args.robot)
         config = zenoh_config.build_config(zenoh_config.options_from_args(args))
@@ -85,27 +78,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BaseError, serial.SerialException, OSError) as e:
         print(f"base node: cannot use {args.port}: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
-    session = runtime.open_session(config, "base node")
-    if session is None:
-        base.close()
-        return 1
-    node = BaseNode(
-        base,
-        session,
-        NodeConfig(
-            keys.robot,
-            odom_rate=args.odom_rate,
-            cmd_vel_timeout=args.cmd_vel_timeout,
-            heartbeat_timeout=args.heartbeat_timeout,
-        ),
+    node_config = NodeConfig(
+        keys.robot,
+        odom_rate=args.odom_rate,
+        cmd_vel_timeout=args.cmd_vel_timeout,
+        heartbeat_timeout=args.heartbeat_timeout,
     )
-    node.start()
-    print(f"base node serving {keys.prefix}", file=sys.stderr, flush=True)
-    runtime.wait_for_signal()
-    node.close()
-    session.close()
-    base.close()
-    return 0
+    return run_node(
+        "base node", config, base, lambda session: BaseNode(base, session, node_config), keys.prefix
+    )
 
 
 if __name__ == "__main__":

@@ -12,57 +12,46 @@ not answer at start, 2 on bad arguments (one line each).
 
 from __future__ import annotations
 
-import logging
 import sys
 from collections.abc import Sequence
 
 from common.cli import OneLineParser, bounded_float
-from hardware.nodekit import runtime, zenoh_config
+from hardware.nodekit import zenoh_config
+from hardware.nodekit.cli import (
+    add_heartbeat_timeout,
+    add_verbose,
+    node_parser,
+    run_node,
+    setup_logging,
+)
 
-from ..arm import Katana
-from ..errors import BadPortUrl, DeviceLost, KatanaError
+from ..errors import DeviceLost, KatanaError
 from ..keys import ArmKeys
 from ..model import load_model
+from ..options import add_model, add_read_timeout, open_arm
 from .server import ArmNode, NodeConfig
 
 
 def _parser() -> OneLineParser:
-    ap = OneLineParser(
-        prog="python -m hardware.katana.node",
-        description="Serve a Katana arm on Zenoh (docs/API.md).",
+    ap = node_parser(
+        "python -m hardware.katana.node", "Serve a Katana arm on Zenoh (docs/API.md).", "arm"
     )
-    ap.add_argument("--port", required=True, help="serial URL of the arm")
-    ap.add_argument("--robot", required=True, help="robot name: keys robot/NAME/arm/...")
-    zenoh_config.add_arguments(ap)
     ap.add_argument(
         "--rate", type=bounded_float(0.0, 200.0), default=20.0, help="state samples per second"
     )
-    ap.add_argument(
-        "--heartbeat-timeout",
-        type=bounded_float(0.0, 60.0, low_open=False),
-        default=1.0,
-        metavar="S",
-        help="stop the arm after S s without a heartbeat from the commander (0: no watchdog)",
+    add_heartbeat_timeout(
+        ap, "stop the arm after S s without a heartbeat from the commander (0: no watchdog)"
     )
-    ap.add_argument("--model", help="arm model TOML (default: the packaged 6M180)")
-    ap.add_argument(
-        "--read-timeout",
-        type=bounded_float(0.0, 60.0),
-        default=0.3,
-        metavar="S",
-        help="reply timeout per serial exchange (default 0.3 s, as KNI)",
-    )
-    ap.add_argument("-v", "--verbose", action="store_true")
+    add_model(ap)
+    add_read_timeout(ap)
+    add_verbose(ap)
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-    )
+    setup_logging(args.verbose)
     try:
         keys = ArmKeys(args.robot)
         model = load_model(args.model)
@@ -70,30 +59,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, KeyError, ValueError) as e:
         ap.error(" ".join(str(e).split()))
     try:
-        arm = Katana.open(args.port, model=model, timeout=args.read_timeout)
-    except BadPortUrl as e:
-        ap.error(f"--port: {e}")
+        arm = open_arm(ap, args, model)
     except DeviceLost as e:
         print(f"katana node: cannot open {args.port}: {e}", file=sys.stderr)
         return 1
-    session = runtime.open_session(config, "katana node")
-    if session is None:
-        arm.close()
-        return 1
-    node = ArmNode(arm, session, NodeConfig(keys.robot, args.rate, args.heartbeat_timeout))
-    try:
-        node.start()
-    except KatanaError as e:
-        print(f"katana node: the arm does not answer: {type(e).__name__}: {e}", file=sys.stderr)
-        session.close()
-        arm.close()
-        return 1
-    print(f"katana node serving {keys.prefix}", file=sys.stderr, flush=True)
-    runtime.wait_for_signal()
-    node.close()
-    session.close()
-    arm.close()
-    return 0
+    node_config = NodeConfig(keys.robot, args.rate, args.heartbeat_timeout)
+    return run_node(
+        "katana node",
+        config,
+        arm,
+        lambda session: ArmNode(arm, session, node_config),
+        keys.prefix,
+        start_errors=(KatanaError,),
+        unanswered="the arm does not answer",
+    )
 
 
 if __name__ == "__main__":
