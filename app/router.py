@@ -89,9 +89,10 @@ def acl_config(listen: list[str], dictionary_file: str, robot_users: list[str],
     """A router configuration (Zenoh's schema, as a dict to write as JSON/JSON5): default
     deny; the robot's users (daemon, driver nodes) may do anything under robot/**; the
     tablet's users may do what the tablet page needs (TABLET_QUERIES, TABLET_READS, the
-    daemon's liveliness token), nothing else, nothing of the drivers; every link authenticates with user/password from
-    `dictionary_file` (lines user:password); `tls`: the transport/link/tls section for
-    mTLS (root_ca_certificate, listen_certificate, listen_private_key, enable_mtls)."""
+    daemon's liveliness token), nothing else, nothing of the drivers; every link
+    authenticates with user/password from `dictionary_file` (lines user:password);
+    `tls`: the transport/link/tls section for mTLS (root_ca_certificate,
+    listen_certificate, listen_private_key, enable_mtls)."""
     cfg: dict = {
         "mode": "router",
         "listen": {"endpoints": listen},

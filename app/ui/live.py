@@ -173,12 +173,22 @@ def arm_still_at(arm: Samples, t0: float) -> float | None:
     return None
 
 
+def _still(m: dict[str, Any]) -> bool:
+    return abs(float(m.get("v", 0.0))) < 0.005 and abs(float(m.get("w", 0.0))) < 0.01
+
+
+def base_moving_at(odom: Samples, t0: float) -> bool:
+    """Whether the last odometry before `t0` showed the base moving."""
+    before = [m for t, m in odom.since(t0 - 0.5) if t < t0]
+    return bool(before) and not _still(before[-1])
+
+
 def base_still_at(odom: Samples, t0: float) -> float | None:
-    """The receive time of the first odometry after `t0` with |v| < 5 mm/s, |w| < 0.01 rad/s."""
-    for t, m in odom.since(t0):
-        if abs(float(m.get("v", 0.0))) < 0.005 and abs(float(m.get("w", 0.0))) < 0.01:
-            return t
-    return None
+    """`t0` if the base was not moving then, else the receive time of the first odometry
+    after `t0` with |v| < 5 mm/s and |w| < 0.01 rad/s (10 Hz); None if not yet."""
+    if not base_moving_at(odom, t0):
+        return t0
+    return next((t for t, m in odom.since(t0) if _still(m)), None)
 
 
 def arm_moving(arm: Samples) -> bool:

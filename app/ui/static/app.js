@@ -122,6 +122,7 @@ function render() {
   const active = st && (st.state === "accepted" || st.state === "executing");
   $("cancel").disabled = !active;
   $("send-pick").disabled = !ui.object || !isLive;
+  $("stage-text").textContent = st ? `Task ${st.task}: ${st.state} · ${st.stage} · ${Math.round(100 * (st.progress || 0))} % — ${st.message || ""}` : "";
   if (ui.pose) {
     $("pose-text").textContent = `Base x ${ui.pose.x.toFixed(3)} m, y ${ui.pose.y.toFixed(3)} m, ` +
       `θ ${ui.pose.theta.toFixed(3)} rad.`;
@@ -308,7 +309,11 @@ function drawTree() {
 function drawModel() {
   const c = $("model"), g = c.getContext("2d");
   g.clearRect(0, 0, c.width, c.height);
-  const m = ui.model; if (!m || !m.points || !m.points.length) return;
+  const m = ui.model;
+  if (!m || !m.points || !m.points.length) {
+    g.fillStyle = "#6b7280"; g.font = "18px system-ui";
+    g.fillText("no model yet: it appears after the model stage", 16, 30); return;
+  }
   const pts = m.points, n = pts.length;
   const mean = [0, 1, 2].map((k) => pts.reduce((a, p) => a + p[k], 0) / n);
   const { yaw, pitch } = ui.view;
