@@ -54,6 +54,7 @@ class FusionOptions:
     radius: float = 0.005
     neighbours: int = 60
     edge_angle: float = np.radians(40.0)
+    slack: int = 0
 
     def __post_init__(self) -> None:
         if self.normals not in NORMAL_METHODS:
@@ -108,7 +109,7 @@ def consistent(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.flo
             measured = np.isfinite(seen)
             support[mine] += measured & (np.abs(seen - z) <= options.tolerance)
             violate[mine] += measured & (z < seen - options.tolerance)
-    return (support >= options.min_support) & ((violate == 0) | (support > violate))
+    return (support >= options.min_support) & ((violate == 0) | (support + options.slack > violate))
 
 
 def _voxel_average(points: NDArray[np.float64], normals: NDArray[np.float64],

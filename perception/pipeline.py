@@ -49,7 +49,7 @@ class PipelineOptions:
     cleanup: CleanupOptions = field(default_factory=CleanupOptions)
     min_object_points: int = 300
     min_sectors: int = 5
-    min_coverage: float = 0.7
+    min_coverage: float = 0.6
     min_object_features: int = 40
 
 
@@ -104,32 +104,12 @@ def _object_features(sparse: SparseModel, roi: Roi,
     return int(inside.sum())
 
 
-def _bare_table(fused: FusedPoints, roi: Roi, table: tuple[float, float, float, float] | None,
-                radius: float = 0.02, cell: float = 0.002) -> bool:
-    """Whether the table is seen whole within ``radius`` (m) of the foot of the ROI's
-    centre (half its 2 mm cells hold table points): nothing stands at the marked place."""
-    if table is None or len(fused.points) == 0:
-        return False
-    n = np.asarray(table[:3])
-    height = fused.points @ n + table[3]
-    centre = np.asarray(roi.centre)
-    foot = centre - (centre @ n + table[3]) * n
-    offset = fused.points - foot - np.outer(height, n)
-    near = (np.abs(height) < 0.003) & (np.linalg.norm(offset, axis=1) < radius)
-    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(n, a)
-    cells = {(int(u), int(v)) for u, v in np.floor(
-        np.column_stack([offset[near] @ a, offset[near] @ b]) / cell)}
-    return len(cells) > 0.5 * np.pi * (radius / cell) ** 2
-
-
 def _refuse(sparse: SparseModel, fused: FusedPoints, roi: Roi,
             table: tuple[float, float, float, float] | None, options: PipelineOptions,
             detail: str) -> ReconstructionError:
-    """The error for an object that could not be modelled: too little texture on it when
-    it holds few features (and something stands there, hiding the table), else not
-    covered (``detail`` says how)."""
+    """The error for an object that could not be modelled: not covered when the views do
+    not look at the marked position; too little texture on it when it holds few
+    features; else not covered (``detail`` says how)."""
     registered = sparse.poses[sparse.registered]
     centre = np.asarray(roi.centre)
     cam = np.einsum("nji,nj->ni", registered[:, :3, :3], centre - registered[:, :3, 3])
@@ -143,13 +123,10 @@ def _refuse(sparse: SparseModel, fused: FusedPoints, roi: Roi,
         inside = np.linalg.norm(fused.points - centre, axis=1) <= roi.radius
         table = find_table(fused.points[inside], fused.normals[inside]) if inside.any() else None
     features = _object_features(sparse, roi, table) if sparse.metric else None
-    if _bare_table(fused, roi, table):
-        return ReconstructionError("not-covered", "object not covered: nothing stands at the "
-                                   f"marked position (the table is seen there); {detail}")
     if features is not None and features < options.min_object_features:
         return ReconstructionError(
             "textureless", f"too little texture on the object: only {features} features "
-            f"on it (at least {options.min_object_features} needed)")
+            f"on it (at least {options.min_object_features} needed); {detail}")
     return ReconstructionError("not-covered", f"object not covered: {detail}")
 
 

@@ -64,11 +64,12 @@ class SfmOptions:
     viewing directions of pairs matched in known-pose mode: the orbit's neighbours),
     ``refine_poses`` (bundle adjustment in known-pose mode), ``use_known_poses`` (False:
     map incrementally even when poses are given, and use them only for scale and place),
-    ``threads`` for feature extraction and matching (each image and each pair is computed
-    on its own, so the result does not depend on it), ``ba_threads`` for bundle adjustment
-    and mapping (1: the same images give the same model; with more, Ceres' sums depend on
-    thread scheduling), ``seed`` (of COLMAP's random choices), ``verbose`` (let COLMAP's
-    log through to stderr)."""
+    ``threads`` for feature extraction and matching (the features and matches are the
+    same with any count, but with more than one the poses and points may differ by
+    floating-point rounding, ~1e-13 m, from run to run: 1 makes the model bit-for-bit
+    reproducible), ``ba_threads`` for bundle adjustment and mapping (more than 1 makes
+    Ceres' sums depend on thread scheduling), ``seed`` (of COLMAP's random choices),
+    ``verbose`` (let COLMAP's log through to stderr)."""
 
     max_features: int = 4096
     first_octave: int = 0
