@@ -16,7 +16,8 @@ from typing import Any
 
 from .demo import STAGES, DemoError, PickReport, run_pick
 
-DEFAULT_OBJECTS = ("box", "container", "cylinder", "mug")
+DEFAULT_OBJECTS = ("box", "container", "cylinder", "mug", "cube-40", "block-47", "soap",
+                   "can-46", "pill-bottle", "remote")
 
 
 def summary(reports: list[PickReport]) -> dict[str, Any]:

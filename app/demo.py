@@ -16,7 +16,6 @@ report's placement error is the world's true object pose.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os

@@ -112,8 +112,9 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     each camera pose; those looking within `max_off_axis` rad of the target from a
     distance in `distance` m, with the hand (tool point and fingertips, `hand_points`; the
     fingertips reach 0.10 m ahead of the wrist camera) at least `clearance` m from the
-    target, also along the move from `path_from` if given, and camera, tool point, elbow and wrist above `floor` z in map (if given; the arm in
-    the ROS convention: elevations q2 and q2 + q3), are candidates; then
+    target, also along the move from `path_from` if given, and camera, tool point, elbow
+    and wrist above `floor` z in map (if given; the arm in the ROS convention:
+    elevations q2 and q2 + q3), are candidates; then
     with a known `table` (behaviors.work.TableSpec) no point of the upper arm, forearm or
     hand within `link_radius` m of the table's top where it is over the table, also
     along the Katana's move from `path_from` (e.g. home) if given (`move_at`: each

@@ -5,7 +5,6 @@ and results are plain arrays and tuples (picklable). Frames: map (m, rad)."""
 from __future__ import annotations
 
 import math
-
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any

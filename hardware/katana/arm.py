@@ -469,8 +469,8 @@ class Katana:
         the arm every `poll_interval`). With `stalled_from` (the encoders before the move
         was sent) a motor that has left that position by more than the tolerance and that
         two states in a row show idle within STILL_TICKS of one position counts as arrived
-        short of its target (a gripper stopped by the object it holds). Raises MotorCrashed, MoveAborted (stop()), or
-        MoveTimeout (after stopping the arm)."""
+        short of its target (a gripper stopped by the object it holds). Raises
+        MotorCrashed, MoveAborted (stop()), or MoveTimeout (after stopping the arm)."""
         deadline = time.monotonic() + max(timeout, 0.0)
         tol = self.model.move_tolerance
         failures = 0
