@@ -20,8 +20,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import zenoh
-
 from hardware.nodekit.client import DEFAULT_TIMEOUT, JSON, REPLY_MARGIN, NodeClient, Pending
 
 from .keys import BaseKeys
@@ -83,27 +81,20 @@ class PendingCommand(Pending[CommandResult]):
 
 
 class BaseClient(NodeClient[CommandResult]):
-    """Client of one robot's base node on an open Zenoh session."""
+    """Client of one robot's base node on an open Zenoh session:
+    `BaseClient(session, robot, heartbeat_period=0.2, heartbeat=True)`."""
 
+    keys_type = BaseKeys
+    keys: BaseKeys
     pending_type = PendingCommand
     no_reply = "no reply"
     heartbeat_name = "base-heartbeat"
 
-    def __init__(
-        self,
-        session: zenoh.Session,
-        robot: str,
-        heartbeat_period: float = 0.2,
-        heartbeat: bool = True,
-    ) -> None:
-        keys = BaseKeys(robot)  # a bad robot name fails before any thread starts
-        super().__init__(session, keys, heartbeat_period, heartbeat)
-        self.keys: BaseKeys = keys
-        self._odom = self._stream(keys.odom)
-        self._state = self._stream(keys.state)
-        self._cmd_vel_pub = session.declare_publisher(keys.cmd_vel, encoding=JSON)
+    def _declare(self) -> None:
+        self._odom = self._stream(self.keys.odom)
+        self._state = self._stream(self.keys.state)
+        self._cmd_vel_pub = self.session.declare_publisher(self.keys.cmd_vel, encoding=JSON)
         self._entities.append(self._cmd_vel_pub)
-        self._start_heartbeat()
 
     def __enter__(self) -> BaseClient:
         return self

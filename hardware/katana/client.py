@@ -20,8 +20,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import zenoh
-
 from hardware.nodekit.client import JSON, REPLY_MARGIN, NodeClient, Pending
 
 from .keys import ArmKeys
@@ -77,24 +75,17 @@ class PendingCommand(Pending[CommandResult]):
 
 
 class KatanaClient(NodeClient[CommandResult]):
-    """Client of one robot's arm node on an open Zenoh session."""
+    """Client of one robot's arm node on an open Zenoh session:
+    `KatanaClient(session, robot, heartbeat_period=0.2, heartbeat=True)`."""
 
+    keys_type = ArmKeys
+    keys: ArmKeys
     pending_type = PendingCommand
     no_reply = "no reply from the arm node"
     heartbeat_name = "katana-heartbeat"
 
-    def __init__(
-        self,
-        session: zenoh.Session,
-        robot: str,
-        heartbeat_period: float = 0.2,
-        heartbeat: bool = True,
-    ) -> None:
-        keys = ArmKeys(robot)  # a bad robot name fails before any thread starts
-        super().__init__(session, keys, heartbeat_period, heartbeat)
-        self.keys: ArmKeys = keys
-        self._state = self._stream(keys.state)
-        self._start_heartbeat()
+    def _declare(self) -> None:
+        self._state = self._stream(self.keys.state)
 
     def __enter__(self) -> KatanaClient:
         return self

@@ -106,11 +106,13 @@ class Latest:
 
 
 class NodeClient(Generic[R]):
-    """Commands, heartbeat, info and liveliness of one node on an open Zenoh session.
-    A subclass sets `pending_type` (its `Pending` with its result type), `no_reply` (the
-    error when the query closes unanswered) and `heartbeat_name` (the thread's name), and
-    calls `_start_heartbeat()` once its own subscriptions are declared."""
+    """Commands, heartbeat, info and liveliness of one robot's node on an open Zenoh
+    session; `heartbeat_period` s between beats, none with `heartbeat=False` (a viewer).
+    A subclass sets `keys_type` (its `NodeKeys`), `pending_type` (its `Pending` with its
+    result type), `no_reply` (the error when the query closes unanswered) and
+    `heartbeat_name` (the thread's name), and declares its streams in `_declare()`."""
 
+    keys_type: ClassVar[type[NodeKeys]]
     pending_type: ClassVar[type[Pending[Any]]]
     no_reply: ClassVar[str] = "no reply"
     heartbeat_name: ClassVar[str] = "node-heartbeat"
@@ -118,25 +120,25 @@ class NodeClient(Generic[R]):
     def __init__(
         self,
         session: zenoh.Session,
-        keys: NodeKeys,
+        robot: str,
         heartbeat_period: float = 0.2,
         heartbeat: bool = True,
     ) -> None:
-        self.session, self.keys = session, keys
+        self.session, self.keys = session, self.keys_type(robot)  # a bad name fails here
         self.client_id = uuid.uuid4().hex
         self._entities: list[Any] = []  # undeclared by close()
-        self._heartbeat = heartbeat_period if heartbeat else None
         self._hb_stop = threading.Event()
         self._hb_sent = threading.Event()
         self._hb_thread: threading.Thread | None = None
-
-    def _start_heartbeat(self) -> None:
-        """Start beating every `heartbeat_period` s (unless built with heartbeat=False)."""
-        if self._heartbeat is not None and self._hb_thread is None:
+        self._declare()
+        if heartbeat:
             self._hb_thread = threading.Thread(
-                target=self._beat, args=(self._heartbeat,), daemon=True, name=self.heartbeat_name
+                target=self._beat, args=(heartbeat_period,), daemon=True, name=self.heartbeat_name
             )
             self._hb_thread.start()
+
+    def _declare(self) -> None:
+        """Declare the subclass's subscribers and publishers (before the heartbeat)."""
 
     def _stream(self, key: str) -> Latest:
         """Subscribe to the JSON stream on `key` (undeclared by close())."""
