@@ -93,8 +93,10 @@ class Watchdog:
         timeout: float,
         on_silent: Callable[[str, float], Any],
         period: float | None = None,
+        name: str = "node-watchdog",
     ) -> None:
         self.heartbeats, self.timeout, self._on_silent = heartbeats, timeout, on_silent
+        self.name = name
         self.period = period if period is not None else min(0.05, max(timeout, 0.01) / 4)
         self._lock = threading.Lock()
         self._bound: str | None = None
@@ -125,7 +127,7 @@ class Watchdog:
         if not self.enabled or self._thread is not None:
             return
         self._running.set()
-        self._thread = threading.Thread(target=self._loop, daemon=True, name="node-watchdog")
+        self._thread = threading.Thread(target=self._loop, daemon=True, name=self.name)
         self._thread.start()
 
     def close(self) -> None:
