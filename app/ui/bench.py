@@ -38,6 +38,8 @@ def _stats(values: list[float]) -> dict[str, float]:
 def measure(repeats: int, time_scale: float) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
+    from app.harness import wait_until
+
     from .live import (
         Samples,
         SimDaemon,
@@ -46,13 +48,12 @@ def measure(repeats: int, time_scale: float) -> dict[str, Any]:
         base_moving_at,
         base_still_at,
         chromium,
-        wait_for,
     )
 
     robot = SimDaemon(Path(tempfile.mkdtemp(prefix="ui-bench-")), time_scale=time_scale)
     out: dict[str, Any] = {"time_scale": time_scale}
     try:
-        wait_for(lambda: robot.query("sim/world"), 60.0, "the simulated world")
+        wait_until(lambda: robot.query("sim/world"), 60.0, "the simulated world")
         with sync_playwright() as pw:
             browser = chromium(pw)
             loads, live = [], []
@@ -89,18 +90,18 @@ def measure(repeats: int, time_scale: float) -> dict[str, Any]:
                     if not ok or ok.get("state") != "accepted":
                         raise RuntimeError(f"the pick was not accepted: {ok}")
                     page.evaluate("window.uiProbe.stateLatencyMs.length = 0")
-                    wait_for(lambda: arm_moving(arm), 120.0, "the arm moving", period=0.01)
+                    wait_until(lambda: arm_moving(arm), 120.0, "the arm moving", period=0.01)
                     busy += page.evaluate("window.uiProbe.stateLatencyMs")
                     page.get_by_test_id("estop").tap()
                     tap = page.evaluate("window.uiProbe.estopTapAt") / 1e3
-                    t_arm = wait_for(lambda t=tap: arm_still_at(arm, t), 5.0, "the arm still")
-                    t_base = wait_for(lambda t=tap: base_still_at(odom, t), 5.0,
+                    t_arm = wait_until(lambda t=tap: arm_still_at(arm, t), 5.0, "the arm still")
+                    t_base = wait_until(lambda t=tap: base_still_at(odom, t), 5.0,
                                       "the base still")
                     stops.append(1e3 * (max(t_arm, t_base) - tap))
                     base_moving += base_moving_at(odom, tap)
                     arm_only.append(1e3 * (t_arm - tap))
                     page.get_by_test_id("mode").filter(has_text="estop").wait_for()
-                    wait_for(lambda: robot.state().get("task") is None, 15.0, "the task ended")
+                    wait_until(lambda: robot.state().get("task") is None, 15.0, "the task ended")
                     page.get_by_test_id("release").click()
                     page.get_by_test_id("mode").filter(has_text="idle").wait_for()
             finally:
@@ -153,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         r = measure(args.repeats, args.time_scale)
-    except (LiveError, RuntimeError) as exc:
+    except (LiveError, RuntimeError, TimeoutError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(r) if args.json else _table(r))

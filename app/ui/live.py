@@ -20,11 +20,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import zenoh
+
+from app.harness import free_endpoint, wait_until
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -37,24 +38,6 @@ class LiveError(RuntimeError):
     """The simulated robot or the browser could not be started or did not answer."""
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(check: Callable[[], Any], timeout: float, what: str, period: float = 0.05) -> Any:
-    """Poll `check()` until it returns something truthy (returned) or `timeout` s pass."""
-    deadline = time.monotonic() + timeout
-    while True:
-        got = check()
-        if got:
-            return got
-        if time.monotonic() > deadline:
-            raise LiveError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(period)
-
-
 class SimDaemon:
     """`python -m app run --sim --ui` in a subprocess, and a Zenoh session to it."""
 
@@ -64,8 +47,9 @@ class SimDaemon:
         self.robot = robot
         workdir.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, "-m", "app", "run", "--sim", "--ui", "--robot", robot,
-               "--time-scale", str(time_scale), "--listen", f"tcp/127.0.0.1:{free_port()}",
-               "--ui-port", str(free_port()), "--journal", str(workdir / "journal.sqlite")]
+               "--time-scale", str(time_scale), "--listen", free_endpoint(),
+               "--ui-port", free_endpoint().rsplit(":", 1)[1],
+               "--journal", str(workdir / "journal.sqlite")]
         if user is not None:
             cfg = workdir / "robot.toml"
             cfg.write_text(f'[ui]\nuser = "{user}"\npassword = "{password or ""}"\n')
@@ -114,7 +98,7 @@ class SimDaemon:
         sub = self.session.declare_subscriber(
             self.key("state"), lambda smp: got.append(json.loads(smp.payload.to_bytes())))
         try:
-            wait_for(lambda: got, timeout, "a state sample")
+            wait_until(lambda: got, timeout, "a state sample")
         finally:
             sub.undeclare()
         return got[0]

@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page, sync_playwright
 
+from app.harness import wait_until
 from app.ui.live import (
     LinkProxy,
     Samples,
@@ -29,7 +30,6 @@ from app.ui.live import (
     arm_still_at,
     base_still_at,
     chromium,
-    wait_for,
 )
 
 OUT = Path(__file__).resolve().parents[2] / "out" / "ui"
@@ -43,7 +43,7 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimDaemon]:
     d = SimDaemon(tmp_path_factory.mktemp("ui-sim"), time_scale=4.0, user=USER,
                   password=PASSWORD)
     try:
-        wait_for(lambda: (s := d.query("sim/world")) and s, 60.0, "the simulated world")
+        wait_until(lambda: (s := d.query("sim/world")) and s, 60.0, "the simulated world")
         yield d
     finally:
         d.close()
@@ -84,7 +84,7 @@ def shot(page: Page, name: str) -> None:
 
 
 def wait_text(page: Page, name: str, values: tuple[str, ...], timeout: float = 20.0) -> str:
-    return wait_for(lambda: (t := text(page, name)) in values and t, timeout,
+    return wait_until(lambda: (t := text(page, name)) in values and t, timeout,
                     f"{name} to show one of {values} (shows {text(page, name)!r})")
 
 
@@ -96,9 +96,13 @@ def tap_map(page: Page, canvas: str, x: float, y: float) -> None:
 def pick_from_page(page: Page, robot: SimDaemon) -> str:
     """Send the marked pick from the page; the task id of the accepted reply."""
     tid(page, "tab-pick").click()
+    before = page.evaluate("window.uiProbe.lastTask || null")
     tid(page, "send-pick").click()
-    wait_text(page, "task-state", ("accepted", "executing"))
-    return str(wait_for(lambda: robot.state().get("task"), 10.0, "the daemon's task"))
+    task = wait_until(lambda: (t := page.evaluate("window.uiProbe.lastTask || null")) != before
+                      and t, 10.0, "the pick's reply on the page")
+    wait_until(lambda: tid(page, "task-state").get_attribute("data-task") == task, 10.0,
+               "the page following the new task")
+    return str(task)
 
 
 def test_login_and_state_stream(page: Page, robot: SimDaemon) -> None:
@@ -111,36 +115,23 @@ def test_login_and_state_stream(page: Page, robot: SimDaemon) -> None:
     wait_text(page, "connection", ("connected",))
     wait_text(page, "mode", ("idle",))
     first = page.evaluate("window.uiProbe.lastStamp")
-    wait_for(lambda: page.evaluate("window.uiProbe.lastStamp") != first, 5.0,
+    wait_until(lambda: page.evaluate("window.uiProbe.lastStamp") != first, 5.0,
              "a newer state sample on the page")
     assert robot.state()["mode"] == text(page, "mode")
-    wait_for(lambda: "V" in text(page, "battery"), 5.0, "the battery")
-    wait_for(lambda: "rad" in text(page, "arm"), 5.0, "the arm's joints")
+    wait_until(lambda: "V" in text(page, "battery"), 5.0, "the battery")
+    wait_until(lambda: "rad" in text(page, "arm"), 5.0, "the arm's joints")
     shot(page, "robot")
 
 
-def test_mark_pick_and_follow_to_the_end(page: Page, robot: SimDaemon) -> None:
+def test_mark_object_on_the_table_view(page: Page, robot: SimDaemon) -> None:
     obj = robot.world()["objects"][0]["position"]
     tid(page, "tab-pick").click()
     tap_map(page, "table-view", obj[0], obj[1])
     marked = text(page, "pick-text")
     xy = [float(v) for v in marked.split("(", 1)[1].split(")", 1)[0].split(",")[:2]]
     assert math.dist(xy, obj[:2]) < 0.01, (marked, obj)  # one canvas pixel ≈ 2.3 mm
+    assert tid(page, "send-pick").is_enabled()
     shot(page, "pick")
-    task = pick_from_page(page, robot)
-    tid(page, "tab-follow").click()
-    wait_for(lambda: text(page, "stage") not in ("receive", "—"), 30.0, "a stage")
-    wait_for(lambda: page.locator("#orbit img").count() > 0 or
-             (robot.query(f"task/status/{task}") or {}).get("state") in FINAL, 90.0,
-             "an orbit image or the task's end")
-    shot(page, "follow")
-    final = wait_for(lambda: (s := robot.query(f"task/status/{task}")) and
-                     s["state"] in FINAL and s, 150.0, "the pick's end")
-    wait_text(page, "task-state", (final["state"],), 10.0)
-    assert text(page, "stage") == final["stage"]
-    assert final["message"] in page.locator("#follow-message").inner_text()
-    wait_text(page, "mode", ("idle",))
-    shot(page, "follow-end")
 
 
 def test_estop_mid_pick_latches_and_release(page: Page, robot: SimDaemon) -> None:
@@ -148,13 +139,20 @@ def test_estop_mid_pick_latches_and_release(page: Page, robot: SimDaemon) -> Non
     odom = Samples(robot.session, robot.key("base/odom"))
     try:
         task = pick_from_page(page, robot)
-        wait_for(lambda: arm_moving(arm), 90.0, "the arm moving in the pick", period=0.02)
+        def moving_or_ended() -> str | None:
+            if arm_moving(arm):
+                return "moving"
+            st = robot.query(f"task/status/{task}") or {}
+            return f"ended {st}" if st.get("state") in FINAL else None
+
+        why = wait_until(moving_or_ended, 90.0, "the arm moving in the pick", period=0.02)
+        assert why == "moving", f"the pick {why} before the arm moved"
         t_tap = time.time()
         tid(page, "estop").tap()
         wait_text(page, "mode", ("estop",), 5.0)
         assert tid(page, "estop-latched").is_visible()
-        t_arm = wait_for(lambda: arm_still_at(arm, t_tap), 5.0, "the arm still")
-        t_base = wait_for(lambda: base_still_at(odom, t_tap), 5.0, "the base still")
+        t_arm = wait_until(lambda: arm_still_at(arm, t_tap), 5.0, "the arm still")
+        t_base = wait_until(lambda: base_still_at(odom, t_tap), 5.0, "the base still")
         time.sleep(1.0)  # and it stays still: encoders unchanged, world unchanged
         enc = {tuple(m["encoders"]) for t, m in arm.since(max(t_arm, t_base) + 0.2)}
         assert len(enc) == 1, f"the arm moved after the e-stop: {len(enc)} positions"
@@ -163,7 +161,7 @@ def test_estop_mid_pick_latches_and_release(page: Page, robot: SimDaemon) -> Non
         w2 = robot.world()
         assert math.dist([w1["base"]["x"], w1["base"]["y"]],
                          [w2["base"]["x"], w2["base"]["y"]]) < 1e-3
-        final = wait_for(lambda: (s := robot.query(f"task/status/{task}")) and
+        final = wait_until(lambda: (s := robot.query(f"task/status/{task}")) and
                          s["state"] in FINAL and s, 10.0, "the task ended by the e-stop")
         assert final["state"] == "aborted" and final["error"] == "estop"
         wait_text(page, "task-state", ("aborted",))
@@ -186,9 +184,25 @@ def test_cancel_from_the_page(page: Page, robot: SimDaemon) -> None:
     wait_text(page, "task-state", ("canceled",), 10.0)
     assert (robot.query(f"task/status/{task}") or {}).get("state") == "canceled"
     wait_text(page, "mode", ("idle",))
+
+
+def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
+    task = pick_from_page(page, robot)
+    tid(page, "tab-follow").click()
+    wait_until(lambda: page.locator("#orbit img").count() > 0 or
+               (robot.query(f"task/status/{task}") or {}).get("state") in FINAL, 90.0,
+               "an orbit image or the task's end")
+    shot(page, "follow")
+    final = wait_until(lambda: (s := robot.query(f"task/status/{task}")) and
+                       s["state"] in FINAL and s, 150.0, "the pick's end")
+    wait_text(page, "task-state", (final["state"],), 10.0)
+    assert text(page, "stage") == final["stage"]
+    assert final["message"] in page.locator("#follow-message").inner_text()
+    wait_text(page, "mode", ("idle",))
+    shot(page, "follow-end")
     tid(page, "tab-history").click()
-    wait_for(lambda: page.locator("#history tr").count() >= 3, 10.0, "the history rows")
-    assert task in page.locator("#history").inner_text()
+    wait_until(lambda: task in page.locator("#history").inner_text(), 10.0, "the history row")
+    assert page.locator("#history tr").count() >= 3
     shot(page, "history")
 
 

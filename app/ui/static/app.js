@@ -114,6 +114,7 @@ function render() {
   $("battery").classList.toggle("stale", !isLive);
   const st = ui.status;
   $("task-state").textContent = st ? st.state : "none";
+  $("task-state").dataset.task = st ? st.task : "";
   $("stage").textContent = st ? st.stage : "—";
   $("task-state").classList.toggle("stale", !isLive);
   $("follow-stage").textContent = st ? `${st.state} · ${st.stage}` : "—";
@@ -256,7 +257,7 @@ $("send-pick").addEventListener("click", async () => {
   try {
     const rep = await request("pick", payload);
     toast(rep.ok ? `task ${rep.data.task} accepted` : `rejected: ${rep.data.error} — ${rep.data.message}`);
-    if (rep.ok) showTab("follow");
+    if (rep.ok) { window.uiProbe.lastTask = rep.data.task; showTab("follow"); }
   } catch (e) { toast(e.message); }
 });
 
