@@ -25,7 +25,7 @@ import serial
 from common.cli import OneLineParser, bounded_float, finite_float
 
 from .driver import Odometry, PioneerBase
-from .errors import BaseError, LinkLost, SpeedOutOfRange, Stalled
+from .errors import BadPortUrl, BaseError, LinkLost, SpeedOutOfRange, Stalled
 from .model import known_subclasses, load_model
 
 EXIT_OK, EXIT_DEVICE, EXIT_USAGE = 0, 1, 2
@@ -162,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         base = PioneerBase.open(args.port, silence_timeout=args.silence_timeout)
         result = _run(base, args)
+    except BadPortUrl as e:
+        ap.error(f"--port: {e}")
     except BaseError as e:
         print(f"base: {type(e).__name__}: {e}", file=sys.stderr)
         if as_json:

@@ -21,5 +21,10 @@ class Stalled(BaseError):
     """A wheel reports a stall (the motors push against an obstacle)."""
 
 
+class BadPortUrl(BaseError, ValueError):
+    """The serial URL cannot be opened by any pyserial handler (e.g. ``foo://x``): a usage
+    error, not a device error."""
+
+
 class SpeedOutOfRange(BaseError, ValueError):
     """A commanded speed outside the base model's limits; raised before anything is sent."""

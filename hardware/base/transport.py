@@ -9,6 +9,8 @@ import threading
 
 import serial
 
+from .errors import BadPortUrl
+
 BAUDRATE = 9600
 READ_TIMEOUT = 0.05  # s
 
@@ -22,12 +24,16 @@ class Link:
         self.reopen()
 
     def reopen(self) -> None:
-        """(Re)open the port; serial.SerialException / OSError when it cannot be."""
+        """(Re)open the port; serial.SerialException / OSError when it cannot be,
+        BadPortUrl when no pyserial handler knows the URL."""
         with self._lock:
             self._close_port()
-            port = serial.serial_for_url(
-                self.url, baudrate=self.baudrate, timeout=self.timeout, write_timeout=1.0
-            )
+            try:
+                port = serial.serial_for_url(
+                    self.url, baudrate=self.baudrate, timeout=self.timeout, write_timeout=1.0
+                )
+            except ValueError as e:  # pyserial's "invalid URL, protocol 'foo' not known"
+                raise BadPortUrl(f"cannot use serial URL {self.url!r}: {e}") from None
             port.reset_input_buffer()
             self._port = port
 

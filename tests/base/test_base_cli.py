@@ -140,3 +140,17 @@ def test_frozen_driver_process_is_stopped_by_the_watchdog() -> None:
             proc.kill()
             proc.wait(10)
         e.close()
+
+
+@pytest.mark.parametrize("module", ["hardware.base", "hardware.base.node"])
+def test_unknown_url_scheme_is_a_usage_error_in_one_line(module: str) -> None:
+    extra = ("info",) if module == "hardware.base" else ("--robot", "r1")
+    r = subprocess.run(
+        [sys.executable, "-m", module, "--port", "foo://x", *extra],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"python -m {module}: error: --port: cannot use serial URL 'foo://x': "
+        "invalid URL, protocol 'foo' not known"
+    ]

@@ -29,7 +29,7 @@ from hardware.nodekit.cli import (
 )
 
 from ..driver import PioneerBase
-from ..errors import BaseError
+from ..errors import BadPortUrl, BaseError
 from ..keys import BaseKeys
 from .server import BaseNode, NodeConfig
 
@@ -75,6 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(" ".join(str(e).split()))
     try:
         base = PioneerBase.open(args.port, silence_timeout=args.silence_timeout)
+    except BadPortUrl as e:
+        ap.error(f"--port: {e}")
     except (BaseError, serial.SerialException, OSError) as e:
         print(f"base node: cannot use {args.port}: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
