@@ -1,24 +1,18 @@
 #!/usr/bin/env bash
-# Set up (scripts/setup.sh) and run the main job. Until the robot's pick task exists, that
-# is the planner's demonstration on the seed paper's shapes (Table 1 beside the paper's
-# numbers, pictures of the best grasps, the Fig. 6/7 profile), then the chain the robot
-# will run, through the same command lines a user has: render an orbit of the wrist camera
-# around the paper's box, model it from the images, plan the grasp for the Katana 200 mm
-# away. Everything goes to out/demo/ (or the folder given as the first argument).
+# The main job: set up (scripts/setup.sh), start the simulated robot (the MuJoCo world, the
+# Katana and base emulators on their wire protocols, the real drivers and their Zenoh nodes,
+# the daemon), pick the object on the table and place it elsewhere, as the tablet would ask.
+# Progress goes to stderr; the pictures (the world at the grasp and at the place, the model
+# with the chosen grasp) and report.json land in out/demo/ (or the folder given first).
+# Exit 0 only when the object is placed within 2 cm of the place target.
+# More arguments go to `python -m app demo --sim` (e.g. --object mug --seed 3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 out=${1:-out/demo}
-py=.venv/bin/python
-
-$py -m grasp.bench demo --out "$out"
-
-echo "== orbit, model, plan: the paper's box seen by the wrist camera" >&2
-$py -m sim_stubs.camera "$out/orbit" --object box --views 36 --rings 2 --pose-noise 0.001,0.0035
-$py -m perception model "$out/orbit" --camera "$out/orbit/CAMERA.json" \
-    --poses "$out/orbit/POSES.json" --roi=0,0,0.03,0.12 --out "$out/box-seen.ply" \
-    --debug-dir "$out/orbit-debug"
-$py -m grasp plan "$out/box-seen.ply" --table 0 --arm-base=-0.2,0,0.2015,0 \
-    --render "$out/box-seen-katana.png"
-echo "pictures and clouds in $out/" >&2
+shift || true
+rc=0
+.venv/bin/python -m app demo --sim --out "$out" "$@" || rc=$?
+echo "pictures and report in $out/" >&2
+exit $rc
