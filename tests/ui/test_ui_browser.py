@@ -193,6 +193,18 @@ def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
                (robot.query(f"task/status/{task}") or {}).get("state") in FINAL, 90.0,
                "an orbit image or the task's end")
     shot(page, "follow")
+    if page.locator("#orbit img").count() > 0:  # tap the middle of an orbit image: the
+        obj = robot.world()["objects"][0]["position"]  # view looks at the object (≤ 8°)
+        page.locator("#orbit img").first.click()
+        box = tid(page, "camera").bounding_box()
+        before = text(page, "pick-text")
+        page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        wait_until(lambda: text(page, "pick-text") != before, 10.0, "the tap's table point")
+        marked = text(page, "pick-text")
+        xy = [float(v) for v in marked.split("(", 1)[1].split(")", 1)[0].split(",")[:2]]
+        assert math.dist(xy, obj[:2]) < 0.08, (marked, obj)
+        shot(page, "pick-on-image")
+        tid(page, "tab-follow").click()
     final = wait_until(lambda: (s := robot.query(f"task/status/{task}")) and
                        s["state"] in FINAL and s, 150.0, "the pick's end")
     wait_text(page, "task-state", (final["state"],), 10.0)

@@ -221,7 +221,7 @@ $("table-view").addEventListener("pointerdown", (ev) => {
 });
 
 $("camera").addEventListener("pointerdown", async (ev) => {
-  const img = ev.currentTarget; if (!img.naturalWidth) return;
+  const img = ev.currentTarget; if (!img.naturalWidth || !ui.cameraImage) { toast("take a camera image first"); return; }
   const r = img.getBoundingClientRect();
   const u = (ev.clientX - r.left) * (img.naturalWidth / r.width), v = (ev.clientY - r.top) * (img.naturalHeight / r.height);
   await tapImage(ui.cameraImage, u, v);
@@ -282,6 +282,8 @@ $("cancel").addEventListener("click", async () => {
 // ---- following a pick ----------------------------------------------------------------------
 function addOrbitImage(d) {
   if (!d.png) return;
+  const task = d.meta ? d.meta.task : null;
+  if (task !== ui.orbitTask) { ui.orbitTask = task; ui.orbitCount = 0; $("orbit").replaceChildren(); }
   const img = document.createElement("img");
   img.src = `data:image/png;base64,${d.png}`;
   img.alt = "orbit image"; img.title = "tap to use it on the Pick screen";
