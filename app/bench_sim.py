@@ -76,7 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                        description="simulated picks over objects and seeds")
     ap.add_argument("--sim", action="store_true", required=True)
     ap.add_argument("--objects", nargs="+", default=list(DEFAULT_OBJECTS))
-    ap.add_argument("--seeds", type=int, default=2, help="seeds 0…N-1 per object")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per object")
+    ap.add_argument("--first-seed", type=int, default=0, help="the seeds are FIRST…FIRST+N-1")
     ap.add_argument("--time-scale", type=float, default=5.0)
     ap.add_argument("--timeout", type=float, default=900.0, help="s of wall time per pick")
     ap.add_argument("--out", help="directory for each pick's pictures and report")
@@ -93,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error("--time-scale: must be in (0, 100]")
     reports: list[PickReport] = []
     for obj in args.objects:
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             out = Path(args.out) / f"{obj}-{seed}" if args.out else None
             try:
                 rep = run_pick(obj, seed, args.time_scale, out, timeout=args.timeout,

@@ -117,8 +117,8 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     elevations q2 and q2 + q3), are candidates; then
     with a known `table` (behaviors.work.TableSpec) no point of the upper arm, forearm or
     hand within `link_radius` m of the table's top where it is over the table, also
-    along the Katana's move from `path_from` (e.g. home) if given (`move_at`: each
-    motor at its own speed); then
+    along the Katana's moves from `path_from` (e.g. home) and back if given (`move_at`:
+    each motor at its own speed); then
     farthest-point sampling on the viewing directions picks `count` of them, the first
     the most frontal; they are returned in a chain of short joint moves (each the one
     nearest the last, largest joint change), so the hand does not sweep across the scene."""
@@ -142,8 +142,10 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     keep &= _hand_distance(tools, target) >= clearance
     if path_from is not None:  # the hand stays clear of the object on the way from home
         start, idx = np.asarray(path_from, dtype=np.float64), np.flatnonzero(keep)
-        for f in PATH_FRACTIONS:
-            ts = arm_in_map @ forward_batch(move_at(start, grid[idx], model, f), model)
+        for f, back in PATHS:
+            qs = move_at(grid[idx], start, model, f) if back else move_at(
+                start, grid[idx], model, f)
+            ts = arm_in_map @ forward_batch(qs, model)
             ok = _hand_distance(ts, target) >= clearance
             keep[idx[~ok]] = False
             idx = idx[ok]
@@ -153,11 +155,12 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
             (links[:, 1, 2] > floor) & (links[:, 2, 2] > floor)
     if table is not None:  # every link point over the table clears its top
         keep &= _clear_of(table, arm_points(grid, arm_in_map, tools, model, 6), link_radius)
-        if path_from is not None:  # and so does the straight joint move from `path_from`
+        if path_from is not None:  # and so do the moves from `path_from` and back
             start = np.asarray(path_from, dtype=np.float64)
             idx = np.flatnonzero(keep)
-            for f in PATH_FRACTIONS:
-                qs = move_at(start, grid[idx], model, f)
+            for f, back in PATHS:
+                qs = move_at(grid[idx], start, model, f) if back else move_at(
+                    start, grid[idx], model, f)
                 ts = arm_in_map @ forward_batch(qs, model)
                 ok = _clear_of(table, arm_points(qs, arm_in_map, ts, model, 6), link_radius)
                 keep[idx[~ok]] = False
@@ -189,13 +192,15 @@ HAND_SPAN = 0.035  # m: the open fingers' outer faces from the approach axis
 
 
 PATH_FRACTIONS = np.linspace(0.0, 1.0, 13)[1:-1]  # instants of a move that are checked
+# there and back: with every motor at its own speed the way back is another polyline
+PATHS = [(float(f), back) for back in (False, True) for f in PATH_FRACTIONS]
 
 
-def move_at(start: ArrayLike, goals: F, model: ArmModel, fraction: float) -> F:
+def move_at(start: ArrayLike, goals: ArrayLike, model: ArmModel, fraction: float) -> F:
     """Joints (N, 5) at `fraction` of the duration of the Katana's `move` from `start` to
-    each of `goals` (N, 5): every motor runs at its own speed limit
-    (`model.joint_velocity_limit`) and stops at its target, so the path is a polyline in
-    joint space, not the straight line."""
+    `goals` (either may be one (5,) or N (N, 5) joint vectors): every motor runs at its
+    own speed limit (`model.joint_velocity_limit`) and stops at its target, so the path
+    is a polyline in joint space, not the straight line."""
     start = np.asarray(start, dtype=np.float64)
     delta = np.asarray(goals, dtype=np.float64) - start
     v = np.asarray(model.joint_velocity_limit, dtype=np.float64)
