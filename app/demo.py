@@ -5,7 +5,8 @@ emulators, the real driver nodes and the daemon), asks the world where the objec
 sends the pick with a place target over Zenoh as the tablet does, follows the task's
 status (one progress line on stderr), and writes into `--out DIR`:
 - `grasp.png`, `place.png`: the world (close to the object) when the gripper has closed
-  and when the object is set down; `overview.png`: the world at the end;
+  and when the object is set down (`end.png` instead when the task never reached the
+  place); `overview.png`: the world at the end;
 - `model.png`: the model the robot built with the grasp it chose (task/model/<task>);
 - `report.json`: object, seed, the task's end, the object's distance from the place
   target, the wall and simulated seconds of every stage (docs/sim.md "The full pick").
@@ -331,10 +332,11 @@ def _pick(sim: SimulatedRobot, obj: str | None, seed: int, time_scale: float,
         if model is not None:
             report.grasp = model.get("grasp")
         if out is not None:
-            if "place" not in report.pictures:
-                shot = sim.picture(out / "place.png")
+            if "place" not in report.pictures:  # the object where the task left it
+                name = "place" if "place" in report.stages else "end"
+                shot = sim.picture(out / f"{name}.png")
                 if shot:
-                    report.pictures["place"] = shot
+                    report.pictures[name] = shot
             shot = sim.picture(out / "overview.png", focus="overview")
             if shot:
                 report.pictures["overview"] = shot
