@@ -155,6 +155,7 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
             (links[:, 1, 2] > floor) & (links[:, 2, 2] > floor)
     if table is not None:  # every link point over the table clears its top
         keep &= _clear_of(table, arm_points(grid, arm_in_map, tools, model, 6), link_radius)
+        keep &= _clear_of(table, hand_points(tools), HAND_MARGIN)
         if path_from is not None:  # and so do the moves from `path_from` and back
             start = np.asarray(path_from, dtype=np.float64)
             idx = np.flatnonzero(keep)
@@ -163,6 +164,7 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
                     start, grid[idx], model, f)
                 ts = arm_in_map @ forward_batch(qs, model)
                 ok = _clear_of(table, arm_points(qs, arm_in_map, ts, model, 6), link_radius)
+                ok &= _clear_of(table, hand_points(ts), HAND_MARGIN)
                 keep[idx[~ok]] = False
                 idx = idx[ok]
     if not keep.any():
@@ -189,9 +191,10 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
 
 HAND_REACH = 0.03  # m: the pads' far ends beyond the tool point, along the approach
 HAND_SPAN = 0.035  # m: the open fingers' outer faces from the approach axis
+HAND_MARGIN = 0.02  # m the fingers keep above the table top
 
 
-PATH_FRACTIONS = np.linspace(0.0, 1.0, 13)[1:-1]  # instants of a move that are checked
+PATH_FRACTIONS = np.linspace(0.0, 1.0, 25)[1:-1]  # instants of a move that are checked
 # there and back: with every motor at its own speed the way back is another polyline
 PATHS = [(float(f), back) for back in (False, True) for f in PATH_FRACTIONS]
 
