@@ -24,6 +24,7 @@ import queue
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -35,6 +36,8 @@ STAGES = ("receive", "drive", "orbit", "model", "plan", "correct", "approach", "
           "lift", "carry", "place", "home")
 PLACE_SHIFT = 0.12  # m along the table edge from the object to the default place target
 START_TIMEOUT = 120.0  # s of wall time for the simulated robot to come up
+STALE = 3.0  # s without a driver state before the daemon calls it hung (default 1 s): on
+# a loaded machine the simulated arm's 50 Hz node falls a second behind now and then
 
 
 @dataclass
@@ -217,6 +220,10 @@ def run_pick(obj: str | None, seed: int = 0, time_scale: float = 5.0,
     """One pick in a freshly started simulated robot; pictures and report into `out`."""
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    if "--config" not in extra:  # a loaded 2-core machine runs world, drivers and daemon
+        cfg = Path(tempfile.mkdtemp(prefix="pick-demo-")) / "robot.toml"
+        cfg.write_text(f"[daemon]\nstale = {STALE:g}\n")
+        extra = (*extra, "--config", str(cfg))
     sim = SimulatedRobot(robot, obj, seed, time_scale,
                          out / "daemon.log" if out is not None else None, extra)
     try:
