@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
-from grasp.contact import ContactResult, PairTable, Reject, evaluate_contacts, pair_table
+from grasp.contact import PairTable, Reject, evaluate_contacts, pair_table
 from grasp.frames import reference_axes
 from grasp.reach import ApproachPlane, plane_angles
 
@@ -219,31 +219,34 @@ def _grid(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
             offset[moved] = shift.reshape(-1)[moved]
             again = _moved(centres, normals, frames, frame_ids, shift, config, support)
             for f, column in zip(_FIELDS, (f1, width, contacts, reject, near), strict=True):
-                column[moved] = getattr(again, f).reshape(-1)[moved]
+                column[moved] = getattr(again, f)
     return Candidates(frame, angle, f1, width, contacts, reject, near, offset)
 
 
 def _moved(centres: Array, normals: Array, frames: Frames, frame_ids: NDArray[np.int64],
-           shift: Array, config: PlannerConfig, support: Support) -> ContactResult:
-    """The contact term at every rotation (R×G, as ``shift``) of the frames that have a
-    moved candidate, with the rows their moved pads reach (elsewhere: rejected)."""
+           shift: Array, config: PlannerConfig, support: Support) -> Candidates:
+    """The contact term of the moved candidates (``shift`` ≠ 0 in the R×G ``shift``, in
+    its row-major order), each on its own with the rows its moved pad reaches: only the
+    moved (rotation, frame) cells, not every rotation of their frames."""
     angles = _rotation_steps(config)
-    groups = np.flatnonzero((shift != 0).any(axis=0))
+    r, g = np.nonzero(shift)
+    groups, col = np.unique(g, return_inverse=True)
     ids = frame_ids[groups]
     sub = Frames(frames.p1[ids], frames.x[ids], frames.z0[ids], frames.y0[ids])
     code, pairs = _frame_pairs(centres, sub, config, support)
-    shape = shift.shape
-    out = ContactResult(np.full(shape, np.inf), np.full(shape, np.nan),
-                        np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int8),
-                        None, np.full(shape, np.nan))
-    out.reject[:, groups] = code[None, :]
     live = np.flatnonzero(code == Reject.NONE)
-    if live.size == 0:
-        return out
-    res = evaluate_contacts(pairs, normals, sub.x[live], np.cos(angles)[:, None],
-                            np.sin(angles)[:, None], config, offset=shift[:, groups[live]])
-    for f in _FIELDS:
-        getattr(out, f)[:, groups[live]] = getattr(res, f)
+    position = np.full(len(groups), -1, dtype=np.int64)
+    position[live] = np.arange(live.size)
+    n = r.size
+    out = Candidates(g, angles[r], np.full(n, np.inf), np.full(n, np.nan),
+                     np.zeros(n, dtype=np.int64), code[col].copy(), np.full(n, np.nan),
+                     shift[r, g])
+    ok = np.flatnonzero(position[col] >= 0)
+    if ok.size:
+        cand = _explicit(pairs, normals, sub, live, position[col[ok]], angles[r[ok]], config,
+                         support)
+        for f in _FIELDS:
+            getattr(out, f)[ok] = getattr(cand, f)
     return out
 
 

@@ -25,6 +25,13 @@ MIN_POINTS = 10
 _ZERO_NORMAL = 1e-9
 
 
+def bounds(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(lo, hi): the per-axis minimum and maximum of N×3 ``points``. Reduced over a
+    transposed copy: numpy's axis-0 reduction of a narrow C-ordered array is ~40× slower."""
+    columns = np.ascontiguousarray(np.asarray(points).T)
+    return columns.min(axis=1), columns.max(axis=1)
+
+
 class CloudError(ValueError):
     """An oriented cloud (or the file holding one) is malformed; the message says how."""
 

@@ -73,7 +73,9 @@ def hand_collides(
         sl = slice(lo, lo + step)
         rot, origin = poses[sl, :3, :3], poses[sl, :3, 3]
         offset = np.einsum("ck,ckj->cj", origin, rot)[:, :, None]  # origin in hand axes
-        local = (np.einsum("ckj,ks->cjs", rot, solid_t) - offset).astype(np.float32)  # C×3×S
+        local = np.matmul(rot.transpose(0, 2, 1), solid_t)  # C×3×S, BLAS: ~5× einsum's speed
+        local -= offset
+        local = local.astype(np.float32)
         ax, z = np.abs(local[:, 0]), local[:, 2]
         slab = np.abs(local[:, 1]) <= y_lim
 

@@ -9,8 +9,12 @@ finger 1 (their mean normal beyond the opposition angle of +x); else F1 = 1 when
 exp(S0 / S) below.
 
 The work is organised as a table of (P1, voxel) *pairs* whose in-plane distance could put
-the voxel in the pad rectangle at some rotation; each rotation then is one broadcast over
-that table and each per-candidate quantity one ``reduceat`` over its rows.
+the voxel in the pad rectangle at some rotation (a sparse list, grouped by P1; a P1 that
+a voxel inside the pad's inscribed circle rules out at every rotation gets no rows). The
+rows are split into those at d ≤ δ (finger 1's side) and beyond (finger 2's); each side's
+footprint at every rotation is one broadcast over its rows, and each per-candidate
+quantity one ``reduceat`` over them. The definitions are checked candidate by candidate
+against a direct evaluation in tests/grasp/test_grasp_contact_reference.py.
 """
 
 from __future__ import annotations
@@ -113,17 +117,22 @@ def pair_table(
         rho2 += square[None, :]
         rho2 += square[p1[sl]][:, None]
         rho2 -= d * d
-        inner = rho2 <= inner2_all[sl, None]
+        # The rows: every pair within the circumscribed circle (a sparse list, row-major,
+        # so grouped by P1 in order). The inscribed circle lies within it, so its test that
+        # rules a P1 out at once runs on that list, not on the P1 × voxel matrix.
+        flat = np.flatnonzero(rho2 <= r2_all[sl, None])
+        g, v = flat // n, flat % n
+        depth = d.reshape(-1)[flat]
+        inner = rho2.reshape(-1)[flat] <= inner2_all[sl][g]
         chunk = code[sl]
-        chunk[(inner & (d > too_wide)).any(axis=1)] = Reject.TOO_WIDE
-        chunk[(inner & (d < -tau_all[sl, None])).any(axis=1)] = Reject.FINGER1_COLLIDES
-        live = np.flatnonzero(chunk == Reject.NONE)
-        flat = np.flatnonzero(rho2[live] <= r2_all[sl][live, None])
-        g, v = live[flat // n], flat % n
-        q = centres[v] - own[g]
-        rows.append((np.searchsorted(live, g) + kept, v,
-                     np.einsum("ek,ek->e", q, z0[sl][g]), np.einsum("ek,ek->e", q, y0[sl][g]),
-                     d[g, v]))
+        chunk[g[inner & (depth > too_wide)]] = Reject.TOO_WIDE
+        chunk[g[inner & (depth < -tau_all[sl][g])]] = Reject.FINGER1_COLLIDES
+        alive = chunk == Reject.NONE
+        keep = alive[g]
+        g, v, depth = g[keep], v[keep], depth[keep]
+        live = np.flatnonzero(alive)
+        rows.append((np.searchsorted(live, g) + kept, v, _along(z0[sl], own, centres_t, g, v),
+                     _along(y0[sl], own, centres_t, g, v), depth))
         kept += live.size
     if len(rows) == 1:
         group, voxel, a, b, d = rows[0]
@@ -131,6 +140,13 @@ def pair_table(
         group, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
     start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if group.size else group
     return code, PairTable(start, group, voxel, a, b, d)
+
+
+def _along(axis: Array, own: Array, centres_t: Array, g: NDArray[np.int64],
+           v: NDArray[np.int64]) -> Array:
+    """(c_v − c_p)·axis_p for the pairs (g, v) of P1s ``own`` (P×3) with ``axis`` (P×3): one
+    P×V matrix product and a gather, cheaper than gathering the pairs' offset vectors."""
+    return (axis @ centres_t)[g, v] - np.einsum("pk,pk->p", own, axis)[g]
 
 
 def width_tolerance(config: PlannerConfig) -> float:
@@ -201,40 +217,56 @@ def evaluate_contacts(
     δ of either finger.
     """
     hand, delta = config.hand, config.contact_threshold
-    d = pairs.d[None, :]
     start, group = pairs.group_start, pairs.group
-    row_offset = None if offset is None else offset[:, group]
-    foot = footprint(pairs.a, pairs.b, cos, sin, config, row_offset)
-    rotations, groups = foot.shape[0], len(start)
+    groups = len(start)
+    rotations = max(cos.shape[0], 1 if offset is None else offset.shape[0])
     cells = rotations * groups
 
     # Finger 1 only meets rows at d ≤ δ (its contacts, or something behind it); finger 2's
-    # contacts lie beyond. P1 itself (d = 0, in every footprint) keeps each group among
-    # the near rows.
+    # contacts and stop lie beyond. The two sets of rows get their footprints apart (the
+    # rows' offsets gathered, not the R×E footprint). P1 itself (d = 0, in every
+    # footprint) keeps each group among the near rows; a group may have no far row.
     d_row = pairs.d
     low_rows = np.flatnonzero(d_row <= delta)
     far_rows = np.flatnonzero(d_row > delta)
+
+    def foot_of(rows: NDArray[np.int64]) -> NDArray[np.bool_]:
+        def per_row(v: Array) -> Array:
+            return v if v.shape[1] == 1 and len(d_row) != 1 else v[:, rows]
+        return footprint(pairs.a[rows], pairs.b[rows], per_row(cos), per_row(sin), config,
+                         None if offset is None else offset[:, group[rows]])
+
     low_group = group[low_rows]
     low_start = np.searchsorted(low_group, np.arange(groups))
-    foot_low = foot[:, low_rows]
+    foot_low = foot_of(low_rows)
     d_low = d_row[low_rows][None, :]
     d1 = np.minimum.reduceat(np.where(foot_low, d_low, np.inf), low_start, axis=1)
-    d2 = np.maximum.reduceat(np.where(foot, d, -np.inf), start, axis=1)
     count1 = np.add.reduceat(foot_low & (d_low <= d1[:, low_group] + delta), low_start, axis=1)
-    hit = foot[:, far_rows] & (d_row[far_rows] >= d2[:, group[far_rows]] - delta)
+    del foot_low
+    far_group = group[far_rows]
+    foot_far = foot_of(far_rows)
+    d_far = d_row[far_rows][None, :]
+    d2 = np.full((rotations, groups), -np.inf)
+    if far_rows.size:
+        has = np.unique(far_group)
+        d2[:, has] = np.maximum.reduceat(np.where(foot_far, d_far, -np.inf),
+                                         np.searchsorted(far_group, has), axis=1)
+    hit = foot_far & (d_far >= d2[:, far_group] - delta)
     r, e = np.nonzero(hit)
     # Hits come rotation by rotation, rows in group order: each candidate's are contiguous,
     # so one reduceat gives finger 2's contact count and normal sum per candidate.
-    cell = r * groups + group[far_rows[e]]
+    cell = r * groups + far_group[e]
     count2 = np.zeros(cells)
     sums = np.zeros((cells, 3))
     if cell.size:
         first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
         owner = cell[first]
         count2[owner] = np.diff(np.r_[first, cell.size])
-        sums[owner] = np.add.reduceat(normals[pairs.voxel[far_rows]][e], first, axis=0)
+        sums[owner] = np.add.reduceat(normals[pairs.voxel[far_rows[e]]], first, axis=0)
     count2 = count2.reshape(rotations, groups)
     sums = sums.reshape(rotations, groups, 3)
+    # no far row in the footprint: d2 is the near rows' (≤ δ), which only rejects
+    d2 = np.where(count2 > 0, d2, delta)
     contacts = np.rint(count1 + count2).astype(np.int64)
     length = np.linalg.norm(sums, axis=-1)
     facing = np.einsum("rgk,gk->rg", sums, x) > np.cos(config.opposition_angle) * length
@@ -253,10 +285,10 @@ def evaluate_contacts(
     f1[ok] = np.where(contacts[ok] >= s0, 1.0, np.exp(s0 / safe[ok]))
     farthest = None
     if want_farthest:
-        r, e = np.nonzero(foot & (d >= d2[:, group]))
-        cell, first = np.unique(r * groups + group[e], return_index=True)
+        r, e = np.nonzero(foot_far & (d_far >= d2[:, far_group]))
+        cell, first = np.unique(r * groups + far_group[e], return_index=True)
         farthest = np.full(rotations * groups, -1, dtype=np.int64)
-        farthest[cell] = pairs.voxel[e[first]]
+        farthest[cell] = pairs.voxel[far_rows[e[first]]]
         farthest = farthest.reshape(rotations, groups)
     return ContactResult(f1, np.where(ok, width, np.nan), contacts, reject, farthest,
                          np.where(ok, d1, np.nan))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from grasp.cloud import MIN_POINTS, OrientedCloud
+from grasp.cloud import MIN_POINTS, OrientedCloud, bounds
 
 CELL = 0.02
 """Coarse cell edge (m): gaps narrower than this do not split an object."""
@@ -29,7 +29,8 @@ def drop_far_clusters(cloud: OrientedCloud, cell: float = CELL
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    if float(np.ptp(cloud.points, axis=0).max()) <= FAR:
+    lo, hi = bounds(cloud.points)
+    if float((hi - lo).max()) <= FAR:
         return cloud, None  # every cluster lies within FAR of every other: nothing is far
     keys = np.floor(cloud.points / cell).astype(np.int64)
     cells, of_point = np.unique(keys, axis=0, return_inverse=True)
@@ -63,7 +64,7 @@ def _keep(cloud: OrientedCloud, label: NDArray[np.int64], count: int
           ) -> tuple[OrientedCloud, str | None]:
     sizes = np.bincount(label, minlength=count)
     main = label == int(np.argmax(sizes))
-    lo, hi = cloud.points[main].min(axis=0), cloud.points[main].max(axis=0)
+    lo, hi = bounds(cloud.points[main])
     gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - cloud.points, cloud.points - hi)),
                          axis=1)
     nearest = np.full(count, np.inf)

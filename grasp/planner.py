@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from grasp.balance import gravity_balance
 from grasp.candidates import Candidates, Frames, make_candidates
-from grasp.cloud import CloudError, OrientedCloud
+from grasp.cloud import CloudError, OrientedCloud, bounds
 from grasp.collision import below_table, hand_collides
 from grasp.config import PlannerConfig
 from grasp.contact import Reject
@@ -109,7 +109,7 @@ def _unit_gravity(gravity: ArrayLike) -> Array:
 def check_extent(cloud: OrientedCloud, voxel_size: float) -> None:
     """Raise :class:`CloudError` when the cloud's coordinates or its voxel grid are out of
     bounds (see ``MAX_COORDINATE``, ``MAX_GRID_CELLS``); the message names the limit."""
-    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    lo, hi = bounds(cloud.points)
     biggest = float(max(-lo.min(), hi.max()))
     if biggest > MAX_COORDINATE:
         raise CloudError(f"cloud coordinates reach {biggest:.3g} m, beyond ±{MAX_COORDINATE:g} m: "

@@ -35,12 +35,10 @@ def thin_shell(
     sign = np.take_along_axis(normals, axis[:, None], axis=1)[:, 0] < 0
     direction = axis * 2 + sign  # 0..5
     # The two coordinates across the axis, and the one along it.
-    across_a = np.where(axis == 0, 1, 0)
-    across_b = np.where(axis == 2, 1, 2)
-    rows = np.arange(len(points))
-    cell_a = np.floor(points[rows, across_a] / diameter).astype(np.int64)
-    cell_b = np.floor(points[rows, across_b] / diameter).astype(np.int64)
-    along = points[rows, axis]
+    px, py, pz = np.ascontiguousarray(points.T)
+    cell_a = np.floor(np.where(axis == 0, py, px) / diameter).astype(np.int64)
+    cell_b = np.floor(np.where(axis == 2, py, pz) / diameter).astype(np.int64)
+    along = np.where(axis == 0, px, np.where(axis == 1, py, pz))
 
     cell_a -= cell_a.min()
     cell_b -= cell_b.min()

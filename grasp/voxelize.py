@@ -62,8 +62,7 @@ def vote_voxels(
     """Each voxel that receives points keeps the normalised mean of their normals."""
     origin = lattice_origin(points, normals, size)
     ijk = np.floor((points - origin) / size).astype(np.int64)
-    keys, inverse, votes = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    keys, inverse, votes = _unique_rows(ijk)
     sums = np.column_stack(
         [np.bincount(inverse, weights=normals[:, c], minlength=len(keys)) for c in range(3)]
     )
@@ -74,6 +73,24 @@ def vote_voxels(
         return SurfaceVoxels(size, origin, keys, unit)
     single = ~_double_layer(keys, unit, votes)
     return SurfaceVoxels(size, origin, keys[single], unit[single])
+
+
+def _unique_rows(ijk: NDArray[np.int64]
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """``np.unique(ijk, axis=0, return_inverse=True, return_counts=True)`` (rows sorted
+    lexicographically), through one integer key per row: a 1-D unique is much faster."""
+    if len(ijk) == 0:
+        return ijk.reshape(0, 3), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    columns = np.ascontiguousarray(ijk.T)
+    lo = columns.min(axis=1)
+    dims = columns.max(axis=1) - lo + 1
+    if float(np.prod(dims.astype(float))) >= 2.0**62:  # beyond one int64 key
+        keys, inverse, votes = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
+        return keys, inverse.reshape(-1), votes
+    code = np.ravel_multi_index(tuple(columns - lo[:, None]), tuple(dims))
+    unique, inverse, votes = np.unique(code, return_inverse=True, return_counts=True)
+    keys = np.column_stack(np.unravel_index(unique, tuple(dims))) + lo
+    return keys.astype(np.int64, copy=False), inverse.reshape(-1), votes
 
 
 def _double_layer(ijk: NDArray[np.int64], normals: NDArray[np.float64],
