@@ -12,9 +12,10 @@ features, matching, triangulation with the given poses and bundle adjustment
 (:func:`perception.sfm.reconstruct`), then :func:`regauge`: the similarity that brings the
 refined poses back onto the given ones is fitted to their orientations as well as their
 centres (from the centres alone, as the orbit pipeline does, it is loose about the line
-through a few views on a short arc and moved the cloud by 2–4 mm); SGBM on the view pairs around the object's
-own features (:func:`perception.dense.densify`; support points below those features carry
-its crop and disparity range down to the table); the voxel average
+through a few views on a short arc and moved the cloud by 2–4 mm); SGBM on the view
+pairs around the object's own features (:func:`perception.dense.densify`; support
+points below those features carry its crop and disparity range down to the table); the
+voxel average
 (:func:`perception.fusion.fuse`) without its multi-view consistency check (with a handful
 of views one pair that matched badly leaves a wrong depth map that vetoes the object's
 good points: on an end-on box it left 24 of 3000); clean-up with the known table plane
@@ -81,7 +82,7 @@ class ReobserveOptions:
     object_height: float = 0.005
     min_points: int = 300
     min_looking: float = 0.5
-    focus_margin: float = 0.02
+    focus_margin: float = 0.05
     normals: bool = True
 
 
@@ -152,9 +153,9 @@ def _looking(poses: Array, camera: CameraIntrinsics, centre: Array) -> float:
 
 def _object_focus(features: Array, roi: Roi, margin: float) -> tuple[Array, float]:
     """The ball the dense stage matches in: around the object's own sparse features (their
-    median, out to the 95th percentile of their distances plus ``margin`` m), within the
-    ROI. SGBM's crop and disparity range follow the sparse points inside it, so a ball the
-    size of the ROI, mostly table, let the table's disparities crowd out the object's."""
+    median, out to the 95th percentile of their distances plus ``margin`` m: the features
+    lie mostly on its top, the margin reaches its sides), within the ROI. SGBM's crop and
+    disparity range follow the sparse points inside the ball."""
     middle = np.median(features, axis=0)
     reach = float(np.percentile(np.linalg.norm(features - middle, axis=1), 95)) + margin
     return middle, min(reach, roi.radius)
@@ -251,8 +252,9 @@ def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
     features = int(on_object.sum())
     if features < opt.min_object_features:
         raise ReobserveError("textureless", f"too little texture on the object: only "
-                             f"{features} features on it in the views (at least "
-                             f"{opt.min_object_features} needed)")
+                             f"{features} features on it matched across the views (at least "
+                             f"{opt.min_object_features} needed; views more than about 25° "
+                             f"apart match too few as well)")
     t = time.perf_counter()
     focus = _object_focus(sparse.points[on_object], roi, opt.focus_margin)
     supported = _with_feet(sparse, np.nonzero(on_object)[0], table_z, camera)
