@@ -218,6 +218,43 @@ def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
     shot(page, "history")
 
 
+def _model_pixels(page: Page) -> list[int]:
+    return page.evaluate("""() => { const c = document.getElementById('model');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        const out = [];
+        for (let i = 0; i < d.length; i += 4 * 97) out.push(d[i] + d[i + 1] + d[i + 2] + d[i + 3]);
+        return out; }""")
+
+
+def test_model_with_grasp_drawn_and_turned(page: Page, robot: SimDaemon) -> None:
+    """The model view, fed a `task/model/<task>` sample in the daemon's format (a 60 mm
+    cube of points and a grasp across it; the simulated pick rarely gets that far here)."""
+    import json
+
+    import numpy as np
+
+    g = np.linspace(-0.03, 0.03, 7)
+    cube = np.array([[x, y, z] for x in g for y in g for z in g
+                     if max(abs(x), abs(y), abs(z)) > 0.029]) + [0.9, -0.1, 0.43]
+    pose = np.eye(4)
+    pose[:3, 3] = [0.9, -0.1, 0.43]
+    tid(page, "tab-follow").click()
+    blank = _model_pixels(page)
+    robot.session.put(robot.key("task/model/t-ui-model"), json.dumps(
+        {"task": "t-ui-model", "points": cube.round(4).tolist(),
+         "grasp": {"pose": pose.tolist(), "width": 0.06, "F": 0.5}}))
+    wait_until(lambda: _model_pixels(page) != blank, 10.0, "the model drawn")
+    drawn = _model_pixels(page)
+    box = tid(page, "model").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 80, y + 30, steps=5)
+    page.mouse.up()
+    assert _model_pixels(page) != drawn  # turned
+    shot(page, "model")
+
+
 def test_dropped_link_says_disconnected_and_recovers(page: Page, proxy: LinkProxy) -> None:
     tid(page, "tab-robot").click()
     wait_text(page, "connection", ("connected",))
