@@ -93,21 +93,24 @@ class PartialCloud:
     ``coverage``: the filled share (0…1) of the object's outline in the given views (the
     model points' cells against the outline of them and their feet on the table; median
     over the views), i.e. how much of what the views frame of the object the cloud holds.
-    ``object_features``: sparse features on the object; ``table``: the support plane as
-    clean-up refined it from the given one (a, b, c, d; a·x + b·y + c·z + d = 0, map);
-    ``counts``: points after each
-    stage; ``timing``: wall seconds per stage and ``total_s``."""
+    ``object_features``: sparse features on the object; ``object_centre``: their median
+    (m, believed map), where the object was seen (to aim a second look at); ``table``:
+    the support plane as clean-up refined it from the given one (a, b, c, d;
+    a·x + b·y + c·z + d = 0, map); ``counts``: points after each stage; ``timing``: wall
+    seconds per stage and ``total_s``."""
 
     cloud: OrientedCloud
     coverage: float
     object_features: int
+    object_centre: Array
     table: tuple[float, float, float, float]
     counts: dict[str, int]
     timing: dict[str, float]
 
     def to_json(self) -> dict:
         return {"points": len(self.cloud), "coverage": self.coverage,
-                "object_features": self.object_features, "table": list(self.table),
+                "object_features": self.object_features,
+                "object_centre": self.object_centre.tolist(), "table": list(self.table),
                 "counts": self.counts,
                 "timing": self.timing}
 
@@ -286,4 +289,4 @@ def partial_cloud(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
                        camera.height, views=len(stack), table=table)
     timing["coverage_s"] = time.perf_counter() - t
     timing["total_s"] = time.perf_counter() - start
-    return PartialCloud(cloud, covered, features, table, counts, timing)
+    return PartialCloud(cloud, covered, features, focus[0], table, counts, timing)

@@ -208,6 +208,7 @@ def correction_trial(
     source: str = "depth",
     spread: float = math.radians(100.0),
     view_error: tuple[float, float] = FK_NOISE,
+    reaim: bool = False,
 ) -> Trial:
     """One drive: the base stops at nominal ⊕ error while believing it is at nominal."""
     from grasp.recheck import recheck_grasp
@@ -228,6 +229,16 @@ def correction_trial(
             return Trial(*_err(error), *before, math.nan, math.nan, f"cloud:{seen.reason}",
                          True, 0.0, 0.0, time.perf_counter() - t_obs)
         cloud, observe_s = seen.cloud.points, seen.timing["total_s"]
+        if reaim:
+            first = register(cloud, model)
+            if not first.ok:  # a second look, aimed where the object was seen
+                again = observe_stereo(scene, wrist_views(nominal, seen.object_centre, views,
+                                                          spread=spread),
+                                       eta_true, eta_est, seen.object_centre, view_error, rng)
+                observe_s += first.seconds
+                if not isinstance(again, Exception):
+                    cloud = again.cloud.points
+                    observe_s += again.timing["total_s"]
     else:
         cloud = observe(scene, cams, eta_true, eta_est, centre, depth_noise, rng)
         observe_s = 0.0
@@ -270,6 +281,7 @@ def bench_correct(
     source: str = "stereo",
     spread: float = math.radians(100.0),
     view_error: tuple[float, float] = FK_NOISE,
+    reaim: bool = False,
 ) -> list[dict]:
     """Rows of the re-correction table per base error (see the module docstring). The
     stereo source renders 640 × 480 textured views (the wrist camera), the depth source
@@ -316,6 +328,7 @@ def bench_correct(
                         source,
                         spread,
                         view_error,
+                        reaim,
                     )
                 )
             rows.append(_summary(level, out))
@@ -430,6 +443,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--view-error", default=FK_NOISE, type=float_list(2, "--view-error"),
                         help="correct, stereo: each view's own arm-pose error, 1σ POSITION_M,"
                              "ANGLE_RAD (default 0.0005,0.001745)")
+    parser.add_argument("--reaim", action="store_true",
+                        help="correct, stereo: when the fit is refused, look once more with "
+                             "the views aimed where the object was seen")
     parser.add_argument("--spread", type=float, default=100.0,
                         help="correct: the wrist views' azimuth spread (degrees)")
     parser.add_argument("--seed", type=int, default=0)
@@ -465,7 +481,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed,
                              source=args.source, spread=math.radians(args.spread),
-                             view_error=tuple(args.view_error))
+                             view_error=tuple(args.view_error), reaim=args.reaim)
     except (RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -54,6 +54,10 @@ def test_rgb_cloud_registers_to_the_corrected_pose(setup, textured, direction_de
     images = views_of(textured, cams, error, home.eta)
     seen = partial_cloud(images, CAMERA, cams, Roi(tuple(centre), 0.15), bench.TABLE_HEIGHT)
     assert len(seen.cloud) >= 300 and 0.0 < seen.coverage <= 1.0
+    # where the object was seen, in the believed map: its true place moved by the error
+    moved = planar_pose(*home.eta) @ np.linalg.inv(planar_pose(*(home.eta + error)))
+    believed = moved[:3, :3] @ centre + moved[:3, 3]
+    assert np.linalg.norm(seen.object_centre[:2] - believed[:2]) < 0.05
     reg = register(seen.cloud.points, model)
     assert reg.ok, reg.message
     eta_true = home.eta + error
