@@ -30,7 +30,7 @@ Array = NDArray[np.float64]
 
 def gravity_balance(
     p1: Array, x: Array, solid: Array, gravity: Array, config: PlannerConfig,
-    chunk_elements: int = 1 << 21,
+    chunk_elements: int = 1 << 18,
 ) -> tuple[Array, Array]:
     """(M, F2) for grasp axes through ``p1`` along ``x`` (both P×3) over ``solid`` (S×3)."""
     lever = np.cross(gravity, x)  # τ_i = (r_i − P1) · (ĝ × x)

@@ -78,7 +78,7 @@ def pad_reach(config: PlannerConfig, shift: Array | float = 0.0) -> tuple[Array,
 
 def pair_table(
     centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array,
-    config: PlannerConfig, chunk_elements: int = 1 << 21, shift: Array | None = None,
+    config: PlannerConfig, chunk_elements: int = 1 << 16, shift: Array | None = None,
     rows_shift: Array | None = None,
 ) -> tuple[NDArray[np.int8], PairTable]:
     """Per P1, the rejection that holds at every rotation, and the pair rows of the others.
