@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from perception.cloud import CleanupError, Roi, clean_cloud
+from grasp.cloud import OrientedCloud
+from perception.cloud import Roi
 from perception.dense import DenseOptions
 from perception.evaluation import Evaluation, evaluate, smooth_mask, visible_mask
-from perception.fusion import NORMAL_METHODS, FusionOptions, fuse
+from perception.fusion import NORMAL_METHODS, FusionOptions, surface_normals
 from perception.geometry import CameraIntrinsics
 from perception.pipeline import PerceptionResult, PipelineOptions, build_model
 from perception.sfm import ReconstructionError, SfmOptions
@@ -113,20 +114,14 @@ def run_variant(truth: dict[str, Any], variant: str) -> tuple[dict[str, Any],
 
 
 def normals_study(truth: dict[str, Any], result: PerceptionResult) -> dict[str, Any]:
-    """The same dense points fused with each normal method, cleaned and scored."""
+    """The same model points with the normals of each method, scored."""
     out = {}
-    sparse, k = result.sparse, result.sparse.intrinsics
+    cleaned = result.cleanup.cloud
     for method in NORMAL_METHODS:
         options = replace(PipelineOptions().fusion, normals=method)
-        fused = fuse(result.dense, sparse.poses, k.matrix, k.width, k.height, options)
-        try:
-            cleaned = clean_cloud(fused.points, fused.normals, result.roi,
-                                  PipelineOptions().cleanup, TABLE)
-        except CleanupError as exc:
-            out[method] = {"status": "refused", "message": str(exc)}
-            continue
-        score = evaluate(cleaned.cloud, truth["surface"], truth["visible"],
-                         smooth=truth["smooth"])
+        normals = surface_normals(cleaned.points, cleaned.normals, result.fused, options)
+        score = evaluate(OrientedCloud(cleaned.points, normals), truth["surface"],
+                         truth["visible"], smooth=truth["smooth"])
         s = _scores(score)
         out[method] = {key: s[key] for key in ("normal_median_deg", "normal_p90_deg",
                                                "normal_median_flat_deg", "normal_p90_flat_deg")}
