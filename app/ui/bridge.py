@@ -43,6 +43,7 @@ OPERATIONS: dict[str, str] = {
 }
 QUERY_TIMEOUT = 5.0  # s: the daemon answers these within milliseconds when it is up
 VIEW_TIMEOUT = 10.0  # s: a fresh wrist-camera image may need a render or a capture
+ALIVE_PERIOD = 2.0  # s: how often the daemon's liveliness token is asked for
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,10 @@ class Bridge:
                 f"{self._prefix}/app/alive", self._on_alive, history=True
             ),
         ]
+        self._stop = threading.Event()
+        self._watcher = threading.Thread(target=self._watch_alive, daemon=True,
+                                         name="ui-alive")
+        self._watcher.start()
 
     # -- streams --------------------------------------------------------------------------
     def add_listener(self, fn: Listener) -> list[dict[str, Any]]:
@@ -180,8 +185,25 @@ class Bridge:
         return key
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        self._daemon_alive = sample.kind == zenoh.SampleKind.PUT
-        self._emit({"type": "link", "data": {"daemon": self._daemon_alive}})
+        self._set_alive(sample.kind == zenoh.SampleKind.PUT)
+
+    def _set_alive(self, alive: bool) -> None:
+        changed = alive != self._daemon_alive
+        self._daemon_alive = alive
+        if changed:
+            self._emit({"type": "link", "data": {"daemon": alive}})
+
+    def _watch_alive(self, period: float = ALIVE_PERIOD) -> None:
+        """Ask for the daemon's token every `period` s as well, so a token whose
+        declaration this session missed is still seen (its loss arrives as a DELETE)."""
+        key = f"{self._prefix}/app/alive"
+        while not self._stop.wait(period):
+            try:
+                replies = list(self.session.liveliness().get(key, timeout=period / 2))
+            except zenoh.ZError:
+                continue
+            if any(r.ok is not None for r in replies):  # its loss comes as a DELETE
+                self._set_alive(True)
 
     # -- requests -------------------------------------------------------------------------
     def check_login(self, user: Any, password: Any) -> bool:
@@ -274,6 +296,8 @@ class Bridge:
         if self._closed:
             return
         self._closed = True
+        self._stop.set()
+        self._watcher.join(ALIVE_PERIOD)
         for s in self._subs:
             try:
                 s.undeclare()

@@ -78,11 +78,11 @@ def test_the_bridge_gets_what_the_page_needs_and_nothing_of_the_drivers(
     bridge = Bridge(BridgeConfig(ROBOT, (router,), "tablet", "tablet-secret", router_auth=True))
     got: list[dict[str, Any]] = []
     try:
-        bridge.add_listener(got.append)
+        got.extend(bridge.add_listener(got.append))  # the replay, then what comes
         kinds = {"state", "pose", "tree", "model", "image"}
         wait_until(lambda: kinds <= {m["type"] for m in got}, 15.0, f"samples of {kinds}")
-        wait_until(lambda: any(m["type"] == "link" and m["data"]["daemon"] for m in got), 10.0,
-                   "the daemon's liveliness through the router")
+        wait_until(lambda: any(m["type"] == "link" and m["data"]["daemon"] for m in got),
+                   10.0, "the daemon's liveliness through the router")
         for op, payload in (("pick", {"object": {"position": [1, 0, 0.4]}}),
                             ("cancel", {"task": "t-1"}), ("history", {}), ("estop",
                             {"engage": False}), ("map", {}), ("view", {})):

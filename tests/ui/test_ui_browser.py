@@ -131,6 +131,9 @@ def test_mark_object_on_the_table_view(page: Page, robot: SimDaemon) -> None:
     xy = [float(v) for v in marked.split("(", 1)[1].split(")", 1)[0].split(",")[:2]]
     assert math.dist(xy, obj[:2]) < 0.01, (marked, obj)  # one canvas pixel ≈ 2.3 mm
     assert tid(page, "send-pick").is_enabled()
+    tid(page, "refresh-view").click()  # camera/view: a fresh wrist image from the daemon
+    wait_until(lambda: (tid(page, "camera").get_attribute("src") or "").startswith(
+        "data:image/png"), 15.0, "the fresh camera image")
     shot(page, "pick")
 
 
