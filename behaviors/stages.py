@@ -385,10 +385,11 @@ class Correct(Stage):
         points, normals = self.bb.get("cloud")
         centre = np.asarray(points, float).mean(axis=0)
         arm = _arm_in_map(self)
-        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model,
-                                   s.correct_views, (s.orbit_min_distance, s.orbit_distance),
+        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model, 40,
+                                   (s.orbit_min_distance, s.orbit_distance),
                                    floor=float(centre[2]) + s.orbit_floor,
                                    table=s.table_footprint, path_from=s.home)
+        views = _close_views(views, centre, s.correct_views)
         if len(views) < 2:
             return f"no view registration ({len(views)} views in reach)"
         shots = []
@@ -415,6 +416,22 @@ class Correct(Stage):
         if not out.ok:
             return f"no view registration: {out.message}"
         return out.value
+
+
+def _close_views(views: list, centre: np.ndarray, count: int,
+                 spread: float = math.radians(20.0)) -> list:
+    """Up to `count` of `views` looking at `centre` from directions within `spread` rad of
+    one another's middle (the re-observation matches features only between views less
+    than about 25° apart, docs/perception.md), in their original (joint-chain) order."""
+    if len(views) <= 1:
+        return views
+    d = np.array([centre - v.camera_in_map[:3, 3] for v in views])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ang = np.arccos(np.clip(d @ d.T, -1.0, 1.0))
+    near = ang < spread
+    mid = int(np.argmax(near.sum(axis=1)))
+    pick = [int(j) for j in np.argsort(ang[mid]) if near[mid, j]][:count]
+    return [views[j] for j in sorted(pick)]
 
 
 class Approach(Stage):
