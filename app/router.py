@@ -75,7 +75,7 @@ def serve(path: str | Path) -> int:
 # Exactly what the tablet page uses (docs/ui.md), all of it the daemon's; nothing of the
 # drivers (arm/*, base/*, camera/capture).
 TABLET_QUERIES = ("robot/*/task/pick", "robot/*/task/cancel", "robot/*/task/history",
-                  "robot/*/task/status/*", "robot/*/estop", "robot/*/map", "robot/*/tree",
+                  "robot/*/task/status/*", "robot/*/estop", "robot/*/map",
                   "robot/*/camera/view")
 TABLET_READS = ("robot/*/state", "robot/*/pose", "robot/*/task/status/*", "robot/*/tree",
                 "robot/*/task/model/*", "robot/*/camera/image")
