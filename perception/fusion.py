@@ -178,6 +178,9 @@ def fuse(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.float64],
     if options.consistency:
         keep = consistent(dense, poses, k, width, height, options)
     counts["consistent"] = int(keep.sum())
+    if not keep.any():  # no point agrees with the other views' depths: nothing to fuse
+        empty = np.zeros((0, 3))
+        return FusedPoints(empty, empty, empty, counts)
     points, normals = dense.points[keep], dense.normals[keep]
     rays = _unit(poses[dense.view[keep], :3, 3] - points)
     points, normals, rays = _voxel_average(points, normals, rays, options.voxel)

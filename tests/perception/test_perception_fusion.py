@@ -131,3 +131,16 @@ def test_perception_library_and_benchmark_do_not_import_the_simulator():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+def test_no_consistent_point_gives_an_empty_fusion_not_a_crash():
+    """Dense points that no other view's depth supports (the other views matched
+    nothing there) fuse into an empty cloud, which the clean-up then refuses with its
+    reason (was: numpy's "zero-size array to reduction operation minimum")."""
+    poses = _wall_views(3)
+    pts = np.column_stack([np.zeros(50), np.linspace(-0.02, 0.02, 50), np.zeros(50)])
+    nothing = np.full((K.height // 2, K.width // 2), np.inf, np.float32)
+    dense = DensePoints(pts, np.tile([-1.0, 0.0, 0.0], (50, 1)), np.zeros(50, np.int64),
+                        {0: nothing, 1: nothing, 2: nothing})
+    fused = fuse(dense, poses, K.matrix, K.width, K.height, FusionOptions())
+    assert len(fused.points) == 0 and fused.counts["consistent"] == 0
