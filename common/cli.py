@@ -11,7 +11,7 @@ from typing import NoReturn
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse whose errors are one line on stderr (exit 2), as INTERFACES.md asks."""
+    """argparse whose errors are one line on stderr (exit 2), as docs/interfaces.md asks."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -3,7 +3,7 @@
 Frames (REP-103/105): the object model (the planner's cloud) is in ``map``; the base's
 pose η = (x, y, θ) is base_link in map; the arm's base frame A (for the Katana: on the
 joint-1 axis at the shoulder height, z up) sits at the fixed ``base_from_arm`` on the
-base. A grasp pose G (METHOD.md §5, 4×4 in map) is reached by the arm at
+base. A grasp pose G (docs/method.md §5, 4×4 in map) is reached by the arm at
 ``arm_from_grasp = inv(map_from_base(η) · base_from_arm) · G``.
 
 Error model, a Gaussian over e = (δx, δy, δθ, δox, δoy, δoz):

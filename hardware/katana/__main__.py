@@ -1,4 +1,4 @@
-"""Command line of the Katana driver (INTERFACES.md):
+"""Command line of the Katana driver (docs/interfaces.md):
 
     python -m hardware.katana --port URL [--json] info | calibrate | read |
         move J1 J2 J3 J4 J5 | gripper open|close | off

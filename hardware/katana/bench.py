@@ -44,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @contextlib.contextmanager
 def emulator_process(*flags: str, calibrated: bool = True) -> Iterator[str]:
     """`python -m sim_stubs.katana --pty [--calibrated] FLAGS` as its own process (its
-    command line, INTERFACES.md); yields the pty path."""
+    command line, docs/interfaces.md); yields the pty path."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cal = ["--calibrated"] if calibrated else []
     proc = subprocess.Popen(

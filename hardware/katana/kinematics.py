@@ -7,7 +7,7 @@ Base frame ``B``: KNI's origin, on the joint-1 (base pan) axis at the height of 
 ``ArmModel.base_height`` above its mounting plate (`mount_pose`; poses here are in the base
 frame).
 
-Tool frame ``T`` (the grasp frame of METHOD.md §5): origin at the grasp origin, the midpoint
+Tool frame ``T`` (the grasp frame of docs/method.md §5): origin at the grasp origin, the midpoint
 between the pads, ``ArmModel.tool_length`` from the wrist pitch axis along the approach;
 z = approach (wrist → tool point); x = closing axis, horizontal and normal to the arm's
 vertical plane at wrist roll 0 (x = (−sin q1, cos q1, 0)); y = z × x. Positive wrist roll

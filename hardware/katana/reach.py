@@ -1,7 +1,7 @@
 """F3 for the Katana: the grasp planner's reach term (grasp.reach.ReachTerm) from its IK.
 
 Frames: poses arrive in the cloud frame C (for the mobile robot: map); ``cloud_from_base``
-is the arm's base frame B (KATANA.md: on the joint-1 axis at the shoulder height, z up)
+is the arm's base frame B (docs/katana.md: on the joint-1 axis at the shoulder height, z up)
 in C. The 5-DOF hand can only approach within the vertical plane through the joint-1 axis
 and the grasp origin, which the planner is told through ``constraint`` so that it
 evaluates exactly those rotations.

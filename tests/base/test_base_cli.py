@@ -1,4 +1,4 @@
-"""`python -m hardware.base` (INTERFACES.md) against the emulator, as processes: info,
+"""`python -m hardware.base` (docs/interfaces.md) against the emulator, as processes: info,
 drive with --json, odom, stop, exits 0 / 1 / 2."""
 
 from __future__ import annotations

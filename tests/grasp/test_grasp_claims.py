@@ -1,4 +1,4 @@
-"""The seed paper's claims end to end (METHOD.md §4, Fig. 6/7), clean and with its noise."""
+"""The seed paper's claims end to end (docs/method.md §4, Fig. 6/7), clean and with its noise."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The command lines of INTERFACES.md, run as a user runs them."""
+"""The command lines of docs/interfaces.md, run as a user runs them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The voxel model of METHOD.md §2 on constructed inputs with exact expectations."""
+"""The voxel model of docs/method.md §2 on constructed inputs with exact expectations."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""F3: the reach term (METHOD.md §3 F3) through the planner's protocol and with the Katana."""
+"""F3: the reach term (docs/method.md §3 F3) through the planner's protocol and with the Katana."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""F1, F2, hand collision and the ranking (METHOD.md §3, §6) on constructed inputs."""
+"""F1, F2, hand collision and the ranking (docs/method.md §3, §6) on constructed inputs."""
 
 from __future__ import annotations
 

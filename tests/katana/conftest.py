@@ -2,7 +2,7 @@
 
 - `emulated_arm`: the emulator served in a thread on a real pty, and the real driver on
   that pty's path (in-process emulator API).
-- `emulator`: the emulator as its own process through its command line (INTERFACES.md:
+- `emulator`: the emulator as its own process through its command line (docs/interfaces.md:
   `python -m sim_stubs.katana --pty | --tcp PORT ...`), the way an outside user runs it;
   `katana`: the real driver opened on such an emulator's URL. Both are closed at the end
   of the test; every wait has its own deadline.

@@ -1,4 +1,4 @@
-"""The command line of INTERFACES.md, `python -m hardware.katana`, against the emulator
+"""The command line of docs/interfaces.md, `python -m hardware.katana`, against the emulator
 run through its own command line: exit 0 / 1 / 2, one line on stderr for every error
 (bad URL, bad timeouts, out-of-range target with nothing sent, a refusal in the firmware
 error frame, a device lost mid-move), --json output."""

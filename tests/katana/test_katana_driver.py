@@ -1,5 +1,5 @@
 """The real driver against the emulator running as its own process (its command line,
-INTERFACES.md) over a real pty: joint ↔ encoder numbers computed by hand from the 6M180
+docs/interfaces.md) over a real pty: joint ↔ encoder numbers computed by hand from the 6M180
 table (docs/katana.md), calibration, moves, trajectories, gripper, crash and recovery,
 stop, and the named errors for silence, corrupted replies, refusals, a lost device and
 out-of-range targets (error frames of either length: test_katana_protocol.py)."""

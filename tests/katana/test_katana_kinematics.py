@@ -22,7 +22,7 @@ def random_joints(n: int) -> np.ndarray:
 
 
 def kni_forward_position(q: np.ndarray) -> np.ndarray:
-    """KATANA.md's KNI formula from KNI angles t1..t5 (t = ROS + π except motor 2)."""
+    """docs/katana.md's KNI formula from KNI angles t1..t5 (t = ROS + π except motor 2)."""
     t1, t2, t3, t4 = q[0] + np.pi, q[1], q[2] + np.pi, q[3] + np.pi
     t2, t3, t4 = t2 - np.pi / 2, t3 - np.pi, np.pi - t4
     a2, a23, a234 = t2, t2 + t3, t2 + t3 + t4

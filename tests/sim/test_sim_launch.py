@@ -35,7 +35,7 @@ def _get(session: zenoh.Session, key: str, payload: bytes | str = b"", timeout: 
 
 
 def _check_world_payload(state: dict) -> None:
-    """The INTERFACES.md payload of robot/<NAME>/sim/world."""
+    """The docs/interfaces.md payload of robot/<NAME>/sim/world."""
     assert isinstance(state["stamp"], float) and abs(state["stamp"] - time.time()) < 60
     assert set(state["base"]) == {"x", "y", "theta"}
     assert all(isinstance(v, float) for v in state["base"].values())
