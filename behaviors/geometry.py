@@ -142,9 +142,9 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
     keep &= _hand_distance(tools, target) >= clearance
     if path_from is not None:  # the hand stays clear of the object on the way from home
         start, idx = np.asarray(path_from, dtype=np.float64), np.flatnonzero(keep)
-        for f, back in PATHS:
-            qs = move_at(grid[idx], start, model, f) if back else move_at(
-                start, grid[idx], model, f)
+        for f, back, lag in PATHS:
+            qs = move_at(grid[idx], start, model, f, lag) if back else move_at(
+                start, grid[idx], model, f, lag)
             ts = arm_in_map @ forward_batch(qs, model)
             ok = _hand_distance(ts, target) >= clearance
             keep[idx[~ok]] = False
@@ -159,9 +159,9 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
         if path_from is not None:  # and so do the moves from `path_from` and back
             start = np.asarray(path_from, dtype=np.float64)
             idx = np.flatnonzero(keep)
-            for f, back in PATHS:
-                qs = move_at(grid[idx], start, model, f) if back else move_at(
-                    start, grid[idx], model, f)
+            for f, back, lag in PATHS:
+                qs = move_at(grid[idx], start, model, f, lag) if back else move_at(
+                    start, grid[idx], model, f, lag)
                 ts = arm_in_map @ forward_batch(qs, model)
                 ok = _clear_of(table, arm_points(qs, arm_in_map, ts, model, 6), link_radius)
                 ok &= _clear_of(table, hand_points(ts), HAND_MARGIN)
@@ -190,32 +190,53 @@ def views_in_reach(target: ArrayLike, arm_in_map: F, tool_from_camera: F, model:
 
 
 HAND_REACH = 0.03  # m: the pads' far ends beyond the tool point, along the approach
+HAND_BACK = 0.03  # m: the fingers' roots behind the tool point (pad_length / 2)
+PALM_BACK = 0.07  # m: the palm's back face behind the tool point (+ palm_depth)
 HAND_SPAN = 0.035  # m: the open fingers' outer faces from the approach axis
-HAND_MARGIN = 0.02  # m the fingers keep above the table top
+HAND_WIDTH = 0.015  # m: half the fingers' and palm's width (pad_width / 2, along y)
+HAND_MARGIN = 0.025  # m the hand keeps above the table top
 
 
 PATH_FRACTIONS = np.linspace(0.0, 1.0, 25)[1:-1]  # instants of a move that are checked
+MOTOR_LAGS = (0.0, 0.05)
+"""s (arm clock) between the starts of successive motors that a path is checked for: the
+driver sends the five targets one after the other (motor 1 first), each an acknowledged
+serial exchange (measured 5 ms on the emulator at time scale 8; 0.05 s covers a loaded
+machine)."""
+TABLE_REACH = 0.05
+"""m the table's footprint is grown by (beyond the margin) for the hand and arm not to
+pass below its top beside its edge: the base's believed pose (odometry / EKF) is off by
+centimetres after the drives to the orbit stances, and the table is known in map."""
 # there and back: with every motor at its own speed the way back is another polyline
-PATHS = [(float(f), back) for back in (False, True) for f in PATH_FRACTIONS]
+PATHS = [(float(f), back, lag) for lag in MOTOR_LAGS for back in (False, True)
+         for f in PATH_FRACTIONS]
 
 
-def move_at(start: ArrayLike, goals: ArrayLike, model: ArmModel, fraction: float) -> F:
+def move_at(start: ArrayLike, goals: ArrayLike, model: ArmModel, fraction: float,
+            lag: float = 0.0) -> F:
     """Joints (N, 5) at `fraction` of the duration of the Katana's `move` from `start` to
     `goals` (either may be one (5,) or N (N, 5) joint vectors): every motor runs at its
     own speed limit (`model.joint_velocity_limit`) and stops at its target, so the path
-    is a polyline in joint space, not the straight line."""
+    is a polyline in joint space, not the straight line; motor j (0-based) starts `lag`·j
+    s after motor 1 (the driver sends the targets one by one)."""
     start = np.asarray(start, dtype=np.float64)
     delta = np.asarray(goals, dtype=np.float64) - start
     v = np.asarray(model.joint_velocity_limit, dtype=np.float64)
-    duration = np.max(np.abs(delta) / v, axis=1, keepdims=True)
-    return start + np.sign(delta) * np.minimum(fraction * duration * v, np.abs(delta))
+    begin = lag * np.arange(delta.shape[-1], dtype=np.float64)
+    need = np.abs(delta) / v
+    duration = np.max(np.where(need > 0, begin + need, 0.0), axis=-1, keepdims=True)
+    run = np.clip(fraction * duration - begin, 0.0, None)
+    return start + np.sign(delta) * np.minimum(run * v, np.abs(delta))
 
 
 def hand_points(tools: F) -> F:
-    """(N, 5, 3) points of the hand for tool poses (N, 4, 4): the tool point and the open
-    fingers' tips and roots on both sides."""
-    local = np.array([[0.0, 0.0, 0.0, 1.0]] + [[sx, 0.0, z, 1.0] for z in (HAND_REACH, 0.0)
-                                              for sx in (-HAND_SPAN, HAND_SPAN)])
+    """(N, 13, 3) points of the hand for tool poses (N, 4, 4): the tool point, the
+    corners of the open fingers (tips and roots, both faces of their width) and of the
+    palm's back face (docs/method.md §6 hand: pads 0.06 m long, 0.03 m wide, outer faces
+    0.035 m from the axis when open; the palm 0.04 m deep behind them)."""
+    corners = [[sx, sy, z, 1.0] for z in (HAND_REACH, -HAND_BACK, -PALM_BACK)
+               for sx in (-HAND_SPAN, HAND_SPAN) for sy in (-HAND_WIDTH, HAND_WIDTH)]
+    local = np.array([[0.0, 0.0, 0.0, 1.0]] + corners)
     return np.einsum("nij,kj->nki", tools, local)[..., :3]
 
 
@@ -250,7 +271,9 @@ def arm_points(q: F, arm_in_map: F, tools: F, model: ArmModel, per_segment: int 
 
 def _clear_of(table: object, points: F, margin: float) -> NDArray[np.bool_]:
     """(N,) whether none of the points (N, M, 3, map) over the table (its footprint grown
-    by `margin`) is less than `margin` above its top."""
-    over = (np.abs(points[..., 0] - table.center[0]) < table.size[0] / 2 + margin) & \
-        (np.abs(points[..., 1] - table.center[1]) < table.size[1] / 2 + margin)
+    by `margin` + TABLE_REACH for the base's pose error) is less than `margin` above its
+    top."""
+    grow = margin + TABLE_REACH
+    over = (np.abs(points[..., 0] - table.center[0]) < table.size[0] / 2 + grow) & \
+        (np.abs(points[..., 1] - table.center[1]) < table.size[1] / 2 + grow)
     return ~(over & (points[..., 2] < table.center[2] + margin)).any(axis=1)

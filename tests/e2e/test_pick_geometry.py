@@ -46,3 +46,44 @@ def test_drives_go_around_the_table() -> None:
     assert len(route) == 2 and route[-1] == goal
     assert drive_clear(start, route[0], TABLE) and drive_clear(route[0], goal, TABLE)
     assert drive_route((0.0, 0.0, 0.0), (0.37, -0.115, 0.0), TABLE) == [(0.37, -0.115, 0.0)]
+
+
+def test_a_move_with_motors_started_one_after_another() -> None:
+    """The driver sends the five targets one by one: with a lag between motor starts
+    the move is still a polyline that ends at the goal, and a later motor has not yet
+    moved when the first one already has."""
+    model = PickSettings().arm_model
+    start, goal = np.zeros(5), np.array([[0.2, 0.2, 0.2, 0.2, 0.2]])
+    early = geo.move_at(start, goal, model, 0.05, lag=0.05)[0]
+    assert early[0] > 0.0 and early[4] == 0.0
+    np.testing.assert_allclose(geo.move_at(start, goal, model, 1.0, lag=0.05)[0], goal[0])
+
+
+def test_the_hand_points_cover_the_fingers_and_the_palm() -> None:
+    """Fingertips, finger roots and the palm's back corners (not the tool point only)."""
+    pts = geo.hand_points(np.eye(4)[None])[0]
+    assert pts[:, 2].max() == geo.HAND_REACH and pts[:, 2].min() == -geo.PALM_BACK
+    assert np.abs(pts[:, 0]).max() == geo.HAND_SPAN and np.abs(pts[:, 1]).max() == geo.HAND_WIDTH
+
+
+def test_orbit_views_keep_the_hand_above_the_table_along_every_checked_path() -> None:
+    s = PickSettings(base_from_plate=geo.xyz_yaw((0.10, 0.0, 0.237, 0.0)))
+    table = TableSpec((1.0, 0.0, 0.43), (0.6, 0.8))
+    target = np.array([0.9, 0.1, 0.45])
+    from behaviors.stages import stance_around
+
+    stance = stance_around(target, (0.0, 0.0, 0.0), s.standoff, 0.6, table)
+    arm = geo.map_from_arm(stance, s.base_from_plate, s.arm_model)
+    views = geo.views_in_reach(target, arm, s.tool_from_camera, s.arm_model, 8,
+                               (s.orbit_min_distance, s.orbit_distance),
+                               floor=float(target[2]) + s.orbit_floor, table=table,
+                               path_from=s.home)
+    assert views
+    from hardware.katana.kinematics import forward_batch
+
+    for v in views:
+        for f, back, lag in geo.PATHS:
+            q = (geo.move_at(np.asarray(v.joints)[None], s.home, s.arm_model, f, lag) if back
+                 else geo.move_at(s.home, np.asarray(v.joints)[None], s.arm_model, f, lag))
+            assert geo._clear_of(table, geo.hand_points(arm @ forward_batch(q, s.arm_model)),
+                                 geo.HAND_MARGIN).all()
