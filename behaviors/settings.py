@@ -23,7 +23,7 @@ def _camera() -> np.ndarray:
 
 
 STAGE_TIMEOUTS = {
-    "orbit": 240.0, "model": 300.0, "plan": 120.0, "drive": 120.0, "correct": 60.0,
+    "orbit": 240.0, "model": 300.0, "plan": 120.0, "drive": 120.0, "correct": 240.0,
     "approach": 60.0, "grasp": 30.0, "lift": 30.0, "carry": 120.0, "place": 60.0,
     "home": 60.0,
 }
@@ -68,6 +68,20 @@ class PickSettings:
     planner_top: int = 10
     model_sigma: float = 0.003  # m, 1σ of the model's position in map (F3's model error)
     table_footprint: object = None  # behaviors.work.TableSpec of the known table, or None
-    correct_views: int = 4  # wrist views for the re-correction after the drive
+    correct_views: int = 6  # wrist views for the re-correction after the drive
+    correct_distance: float = 0.22  # m from the model centre (docs/perception.md)
+    correct_elevation: float = 0.698  # rad (40°) above the horizontal
+    # rad of azimuth over all views: the reobservation was measured with 100°, but from one
+    # stance the 5-DOF arm's camera sees the object only from about ±30° of its bearing
+    # (with the object up to `correct_off_axis` off the optical axis)
+    correct_spread: float = 1.047
+    correct_off_axis: float = 0.35  # rad (20°): the object that far off the image centre
+    correct_roi: float = 0.15  # m: object + base error
+    # m: the pads' error along the closing axis after the drive, with a registered view
+    # fit / without (the drive's stop error, docs/sim.md); a grasp whose width plus twice
+    # this exceeds the gripper's full opening (arm_model.gripper.max_opening) is re-planned
+    registered_residual: float = 0.005
+    drive_residual: float = 0.010
+    open_fraction: float = 0.9  # the gripper counts as fully open above this (0 … 1)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

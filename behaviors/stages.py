@@ -335,12 +335,17 @@ class Correct(Stage):
     stop pose; the base stands at its EKF pose now, so the grasp is fitted into the arm's
     approach plane there and re-checked (`grasp.recheck.recheck_grasp`, docs/f3.md §3:
     a tilt on the pads or a turn about the closing axis). When it no longer fits or has
-    no IK solution: `unreachable` (the tree re-plans from here). The registration of
-    fresh wrist views to the model (`perception.register`), which would also correct
-    the EKF's own error, is not wired: it needs a depth source on the camera's wire."""
+    no IK solution: `unreachable` (the tree re-plans from here). Before that, wrist RGB
+    views of the model from here (`_wrist_pattern`: the arm's reachable, clear views
+    nearest `correct_views` directions over `correct_spread` of azimuth) give a partial
+    cloud (`perception.reobserve`) registered to the model (`perception.register`),
+    with one second look aimed where the object was seen when the fit is refused; a
+    refused fit keeps the planned grasp and says why. The grasp's width plus twice the
+    residual error (`registered_residual` / `drive_residual`) must fit the gripper's
+    opening, else `unreachable` with the grasp excluded (docs/app.md)."""
 
     stage = "correct"
-    keys = {"grasp": W, "pose": R, "cloud": R}
+    keys = {"grasp": W, "pose": R, "cloud": R, "excluded": W}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -357,13 +362,21 @@ class Correct(Stage):
         grasp: PlannedGrasp = self.bb.get("grasp")
         pose = np.asarray(grasp.pose, float)
         note = "no view registration (no camera)"
+        residual = s.drive_residual
         if self.port.has_camera() and self.get("cloud") is not None:
             fit = yield from self._reobserve()
             if isinstance(fit, str):
                 note = fit
             else:
                 pose, note = np.linalg.inv(fit[0]) @ pose, fit[1]
+                residual = s.registered_residual
         logging.getLogger("behaviors").info("correct: %s", note)
+        opening = s.arm_model.gripper.max_opening
+        if grasp.width + 2.0 * residual > opening:
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            raise self.fail("unreachable", f"{note}; the grasp ({grasp.width * 1000:.0f} mm) "
+                            f"with ±{residual * 1000:.0f} mm of residual error does not fit "
+                            f"the {opening * 1000:.0f} mm opening: re-planning")
         here = _pose(self)
         stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
         rc = recheck_grasp(pose, stance,
@@ -379,18 +392,45 @@ class Correct(Stage):
                  f"turn {math.degrees(rc.reaim):.1f}°)", 1.0)
 
     def _reobserve(self) -> Script:
-        """Wrist views of the model's centre from here, then the fit in a worker; the
-        fit (T, line) or a line saying why there is none."""
+        """Wrist views of the model's centre from here, then the fit in a worker; when the
+        fit is refused, once more with the views aimed where the object was seen
+        (PartialCloud.object_centre, docs/f3.md §7). The fit (T, line) or a line saying
+        why there is none."""
+        points, _ = self.bb.get("cloud")
+        centre = np.asarray(points, float).mean(axis=0)
+        out = yield from self._look(centre)
+        if isinstance(out, str):
+            return out
+        t, line, seen = out
+        if t is not None:
+            return t, line
+        if seen is None:
+            return f"no view registration: {line}"
+        self.say(f"{line}; second look where the object was seen", 0.5)
+        again = yield from self._look(np.asarray(seen, float))
+        if isinstance(again, str):
+            return f"{line}; second look: {again}"
+        t2, line2, _ = again
+        if t2 is None:
+            return f"no view registration: {line}; second look: {line2}"
+        return t2, f"second look: {line2}"
+
+    def _look(self, centre: np.ndarray) -> Script:
+        """Flies the re-observation views of `centre` (map), takes an image at each and
+        fits them in a worker: (T or None, line, seen) or a line saying why not."""
         s = self.settings
         points, normals = self.bb.get("cloud")
-        centre = np.asarray(points, float).mean(axis=0)
         arm = _arm_in_map(self)
-        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model, 40,
-                                   (s.orbit_min_distance, s.orbit_distance),
+        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model, 400,
+                                   (s.correct_distance - 0.06, s.correct_distance + 0.06),
+                                   max_off_axis=s.correct_off_axis,
                                    floor=float(centre[2]) + s.orbit_floor,
                                    table=s.table_footprint, path_from=s.home)
-        views = _close_views(views, centre, s.correct_views)
-        if len(views) < 2:
+        views = _wrist_pattern(views, centre, arm, s.correct_views, s.correct_elevation,
+                               s.correct_spread)
+        logging.getLogger("behaviors").info("correct: %d views at %s", len(views),
+                                            np.round(centre, 3).tolist())
+        if len(views) < 3:
             return f"no view registration ({len(views)} views in reach)"
         shots = []
         for i, view in enumerate(views):
@@ -405,38 +445,53 @@ class Correct(Stage):
             shots.append((frame, geo.camera_pose(reached, arm, s.tool_from_camera,
                                                  s.arm_model)))
         yield from _move(self, s.home, "fold after re-observing")
-        if len(shots) < 2:
+        if len(shots) < 3:
             return f"no view registration ({len(shots)} images)"
         table_z = (float(s.table_footprint.center[2]) if s.table_footprint is not None
                    else float(np.min(np.asarray(points)[:, 2])))
         job = ProcessJob(reobserve_correction, [f.image for f, _ in shots],
                          shots[0][0].intrinsics, np.stack([c for _, c in shots]), points,
-                         normals, table_z, tuple(centre), 0.12, name="correct")
+                         normals, table_z, tuple(float(v) for v in centre), s.correct_roi,
+                         name="correct")
         out = yield job
         if not out.ok:
             return f"no view registration: {out.message}"
         return out.value
 
 
-def _close_views(views: list, centre: np.ndarray, count: int,
-                 spread: float = math.radians(20.0)) -> list:
-    """Up to `count` of `views` looking at `centre` from directions within `spread` rad of
-    one another's middle (the re-observation matches features only between views less
-    than about 25° apart, docs/perception.md), in their original (joint-chain) order."""
-    if len(views) <= 1:
-        return views
-    d = np.array([centre - v.camera_in_map[:3, 3] for v in views])
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    ang = np.arccos(np.clip(d @ d.T, -1.0, 1.0))
-    near = ang < spread
-    mid = int(np.argmax(near.sum(axis=1)))
-    pick = [int(j) for j in np.argsort(ang[mid]) if near[mid, j]][:count]
-    return [views[j] for j in sorted(pick)]
+def _wrist_pattern(views: list, centre: np.ndarray, arm: np.ndarray, count: int,
+                   elevation: float, spread: float, tolerance: float = math.radians(10.0)
+                   ) -> list:
+    """Of `views` (the arm's reachable, clear views of `centre`), the ones nearest the
+    re-observation's measured pattern (docs/perception.md): `count` directions spread over
+    `spread` rad of azimuth about the arm's side of `centre` at `elevation` rad, each
+    view within `tolerance` rad of its direction; in azimuth order (neighbours ≈ spread /
+    (count − 1) apart: the matching needs neighbouring views about 20° apart)."""
+    if not views:
+        return []
+    toward = math.atan2(arm[1, 3] - centre[1], arm[0, 3] - centre[0])
+    az = toward + np.linspace(-spread / 2, spread / 2, count)
+    want = np.column_stack([np.cos(elevation) * np.cos(az), np.cos(elevation) * np.sin(az),
+                            np.full(count, math.sin(elevation))])
+    have = np.array([v.camera_in_map[:3, 3] - centre for v in views])
+    have /= np.linalg.norm(have, axis=1, keepdims=True)
+    ang = np.arccos(np.clip(want @ have.T, -1.0, 1.0))
+    pick, used = [], set()
+    for k in range(count):
+        for j in np.argsort(ang[k]):
+            if ang[k, j] > tolerance:
+                break
+            if int(j) not in used:
+                used.add(int(j))
+                pick.append(views[int(j)])
+                break
+    return pick
 
 
 class Approach(Stage):
-    """Opens the gripper, moves to the pre-grasp (backed off along the approach), then to
-    the grasp pose."""
+    """Opens the gripper fully (checked on its encoder), moves to the pre-grasp (backed
+    off `approach` m along the approach axis), then along the approach line to the grasp
+    pose."""
 
     stage = "approach"
     keys = {"grasp": R, "pose": R, "excluded": W}
@@ -454,6 +509,10 @@ class Approach(Stage):
                             "the base stands")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "arm_failed", "open the gripper")
+        fraction = yield from _holding(self)
+        if fraction < s.open_fraction:
+            raise self.fail("arm_failed", f"the gripper did not open fully ({fraction:.2f} "
+                            "open): not approaching with a half-open hand")
         self.say("pre-grasp", 0.3)
         yield from _move(self, q_pre, "pre-grasp")
         self.say("grasp pose", 0.7)

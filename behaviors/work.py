@@ -216,13 +216,15 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
 def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
                          points: np.ndarray, normals: np.ndarray, table_z: float,
                          centre: Sequence[float], radius: float, say: Progress
-                         ) -> tuple[np.ndarray, str]:
+                         ) -> tuple[np.ndarray | None, str, tuple[float, ...] | None]:
     """Wrist views taken after the drive (BGR images, camera poses in the map as the robot
-    believes it now) → the fit T (4×4, observed → model) of their partial cloud to the
-    model (docs/f3.md §3: perception.reobserve.partial_cloud, perception.register.register)
-    and a line saying it. A grasp planned on the model is reached at inv(T) · G in the
-    believed map. Failed("reobserve", reason) when the views give no cloud or the fit is
-    refused."""
+    believes it now) → (T, line, seen): the fit T (4×4, observed → model) of their partial
+    cloud to the model (docs/f3.md §3: perception.reobserve.partial_cloud,
+    perception.register.register), a line saying it, and where the object was seen
+    (PartialCloud.object_centre, map m). A grasp planned on the model is reached at
+    inv(T) · G in the believed map. When `register` refuses the cloud, T is None and `seen`
+    is where a second look should aim. Failed("reobserve", reason) when the views give no
+    cloud."""
     from grasp import OrientedCloud
     from perception.cloud import Roi
     from perception.register import register
@@ -236,12 +238,13 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                              Roi(tuple(float(v) for v in centre), float(radius)), float(table_z))
     except (ReconstructionError, ValueError) as exc:
         raise Failed("reobserve", f"no partial cloud: {exc}") from None
+    seen = tuple(float(v) for v in np.asarray(part.object_centre, float))
     say(0.6, f"registering {len(part.cloud)} points to the model")
     reg = register(part.cloud, OrientedCloud(np.asarray(points, float),
                                              np.asarray(normals, float)))
     if not reg.ok:
-        raise Failed("reobserve", f"registration refused ({reg.reason}): {reg.message}")
+        return None, f"registration refused ({reg.reason}): {reg.message}", seen
     t = np.asarray(reg.transform, float)
     yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
     return t, (f"registered {reg.points} points: shift ({t[0, 3] * 1000:.1f}, "
-               f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°")
+               f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°"), seen
