@@ -427,8 +427,14 @@ class PioneerBase:
 
     def _supervise(self) -> None:
         period = min(self.keepalive_period, self.silence_timeout) / 2
+        last = time.monotonic()
         while not self._stop.wait(period):
             now = time.monotonic()
+            # This loop itself not running for longer than the silence timeout means the
+            # process was frozen (SIGSTOP, swapped out): the robot's own watchdog may have
+            # halted it meanwhile, and the SIPs buffered in the port prove nothing about
+            # now. Treat it as a lost link rather than resuming motion silently.
+            frozen, last = now - last, now
             with self._lock:
                 is_open, closing = self._open, self._closing
                 silent = now - self._last_sip_at
@@ -436,10 +442,14 @@ class PioneerBase:
                 port_ok = self._port_ok
             if closing:
                 return
-            if is_open and silent > self.silence_timeout:
+            if is_open and (silent > self.silence_timeout or frozen > self.silence_timeout):
                 with self._lock:
                     self._open = self._ready = False
-                    self._error = f"base silent: no SIP for {silent:.1f} s"
+                    self._error = (
+                        f"base silent: no SIP for {silent:.1f} s"
+                        if silent > self.silence_timeout
+                        else f"base link lost: the driver did not run for {frozen:.1f} s"
+                    )
                 log.warning("base: %s; reconnecting", self._error)
                 is_open = False
             if is_open and stale_send:
