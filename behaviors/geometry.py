@@ -3,7 +3,7 @@ for approach / lift / place, and orbit views the 5-DOF Katana can actually fly.
 
 Frames (REP-105): `map`; `base_link` (the mobile base, pose (x, y, θ) in map); the arm's
 base frame `B` (docs/API.md: on the joint-1 axis at the shoulder height); the tool frame
-`T` (METHOD.md §5 grasp frame: x closing, z approach); the camera frame `C` (OpenCV: z
+`T` (docs/method.md §5 grasp frame: x closing, z approach); the camera frame `C` (OpenCV: z
 forward, x right, y down) with `tool_from_camera` from the hand-eye calibration. Poses
 are 4×4 homogeneous transforms `a_from_b`; lengths in m, angles in rad.
 """

@@ -6,7 +6,7 @@ object, i.e. towards the cameras that saw the point.
 
 Two methods:
 
-``patches`` (the seed paper's, METHOD.md §1)
+``patches`` (the seed paper's, docs/method.md §1)
     For each view and its nearest views (a pair from nearby poses), take the sparse points
     both images observed, join their pixels in the first image into Delaunay triangles,
     give each triangle the plane through its three 3D points, and keep the patch only if

@@ -77,7 +77,7 @@ class CameraIntrinsics:
                                 (self.cx + 0.5) * factor - 0.5, (self.cy + 0.5) * factor - 0.5)
 
     def to_json(self) -> dict[str, float | int]:
-        """The CAMERA.json object of INTERFACES.md."""
+        """The CAMERA.json object of docs/interfaces.md."""
         return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
                 "cx": self.cx, "cy": self.cy}
 

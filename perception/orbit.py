@@ -21,7 +21,7 @@ ReachabilityFn = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
 
 MAX_NEIGHBOUR_ANGLE = np.radians(20.0)
 """Largest angle (rad), seen from the target, between a view and its nearest neighbour
-that keeps structure from motion connected (RUNTIME.md)."""
+that keeps structure from motion connected (docs/perception.md)."""
 
 
 @dataclass(frozen=True)

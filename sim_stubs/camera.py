@@ -1,6 +1,6 @@
 """Render an orbit of a built-in object: ``python -m sim_stubs.camera OUT_DIR``.
 
-Writes OUT_DIR/view_NNN.png, CAMERA.json and POSES.json in the formats of INTERFACES.md
+Writes OUT_DIR/view_NNN.png, CAMERA.json and POSES.json in the formats of docs/interfaces.md
 (OpenCV pinhole, world_from_camera with OpenCV axes), so that
 ``python -m perception model OUT_DIR --camera OUT_DIR/CAMERA.json --poses
 OUT_DIR/POSES.json --out cloud.ply`` runs at once. POSES.json holds the poses as an arm
