@@ -16,7 +16,7 @@ from .pending import Failed, Progress
 
 @dataclass(frozen=True, eq=False)
 class PlannedGrasp:
-    """A grasp to execute: tool pose in map (METHOD.md §5), opening width (m), score F,
+    """A grasp to execute: tool pose in map (docs/method.md §5), opening width (m), score F,
     and the arm joints (rad) that reach it from the planned stance."""
 
     pose: np.ndarray
