@@ -77,11 +77,12 @@ class PickSettings:
     correct_spread: float = 1.047
     correct_off_axis: float = 0.35  # rad (20°): the object that far off the image centre
     correct_roi: float = 0.15  # m: object + base error
-    # m: the pads' error along the closing axis after the drive, with a registered view
-    # fit / without (the drive's stop error, docs/sim.md); a grasp whose width plus twice
-    # this exceeds the gripper's full opening (arm_model.gripper.max_opening) is re-planned
-    registered_residual: float = 0.005
-    drive_residual: float = 0.010
+    # m: the pads' expected error along the closing axis after the drive, with a registered
+    # view fit / without (about 1σ of the base's stop error after a 1–2 m drive along one
+    # axis, docs/base.md "Drift"); a grasp whose width plus twice this exceeds the gripper's
+    # full opening (arm_model.gripper.max_opening) is re-planned
+    registered_residual: float = 0.003
+    drive_residual: float = 0.005
     open_fraction: float = 0.9  # the gripper counts as fully open above this (0 … 1)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0
