@@ -15,74 +15,21 @@ import numpy as np
 from py_trees.common import Access, Status
 
 from . import geometry as geo
+from .motions import arm_in_map, arrived, drive, move, move_along, pose_of
 from .pending import Outcome, ProcessJob
 from .stage import Script, Stage
+from .stances import stance_around, stance_for
 from .task import PickTask
 from .work import (
     PlannedGrasp,
     StanceSpec,
     build_cloud,
-    drive_route,
     plan_grasps,
     plan_with_stance,
     reobserve_correction,
 )
 
 R, W = Access.READ, Access.WRITE
-
-
-def _pose(stage: Stage) -> tuple[float, float, float]:
-    pose = stage.get("pose")
-    return (0.0, 0.0, 0.0) if pose is None else (float(pose[0]), float(pose[1]), float(pose[2]))
-
-
-def _arm_in_map(stage: Stage, base_pose: tuple[float, float, float] | None = None) -> np.ndarray:
-    s = stage.settings
-    return geo.map_from_arm(base_pose or _pose(stage), s.base_from_plate, s.arm_model)
-
-
-def _arrived(here: tuple[float, float, float], stance: tuple[float, float, float],
-             distance: float = 0.02, angle: float = 0.03) -> bool:
-    """Whether the base at `here` already stands at `stance` (within m, rad)."""
-    return math.hypot(stance[0] - here[0], stance[1] - here[1]) < distance and \
-        abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < angle
-
-
-def _drive(stage: Stage, goal: tuple[float, float, float], timeout: float, what: str
-           ) -> Script:
-    """Drive the base to `goal` (map) in straight lines around the known table
-    (`work.drive_route`); StageFailed drive_failed if a leg does not succeed."""
-    route = drive_route(_pose(stage), goal, stage.settings.table_footprint)
-    for i, pose in enumerate(route):
-        if len(route) > 1:
-            stage.say(f"{what}: leg {i + 1}/{len(route)} to ({pose[0]:.2f}, {pose[1]:.2f})",
-                      i / len(route))
-        out = yield stage.port.base_goto(pose, timeout)
-        stage.require(out, "drive_failed", what)
-
-
-def _move_along(stage: Stage, start: np.ndarray, end: np.ndarray, arm: np.ndarray,
-                q_start, what: str, step: float = 0.015) -> Script:
-    """Move the tool from pose `start` to `end` (map, same orientation) along the line in
-    moves of at most `step` m: a Katana move runs every motor at its own speed, so one
-    long move leaves the line (docs/sim.md); each waypoint solved on the last one's
-    branch. StageFailed unreachable when a waypoint has no IK solution."""
-    s = stage.settings
-    n = max(1, int(math.ceil(np.linalg.norm(end[:3, 3] - start[:3, 3]) / step)))
-    q = q_start
-    for k in range(1, n + 1):
-        pose = np.array(end, dtype=float)
-        pose[:3, 3] = start[:3, 3] + (end[:3, 3] - start[:3, 3]) * k / n
-        q = geo.solve(pose, arm, s.arm_model, q)
-        if q is None:
-            raise stage.fail("unreachable", f"{what}: waypoint {k}/{n} out of reach")
-        yield from _move(stage, q, what)
-
-
-def _move(stage: Stage, joints, what: str) -> Script:
-    """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
-    out = yield stage.port.arm_move(joints, stage.settings.move_timeout)
-    stage.require(out, "arm_failed", what)
 
 
 class ReceiveTarget(Stage):
@@ -121,69 +68,6 @@ class ModelSupplied(Stage):
         pass
 
 
-class Orbit(Stage):
-    """Flies the wrist camera around the target: from each stance (with a base: the
-    current one and others on a circle around the target, `orbit_stances` rad apart as
-    seen from it; without: where the arm stands) the views the arm really takes
-    (`geometry.views_in_reach`), one image each, tagged with the camera pose from the
-    joints reached. Each new round (after a failed model) asks for `more_views` times as
-    many views."""
-
-    stage = "orbit"
-    keys = {"target": R, "pose": R, "orbit_round": W, "images": W}
-
-    def script(self) -> Script:
-        s = self.settings
-        if not self.port.has_camera():
-            raise self.fail("camera_absent", "no wrist camera on this robot: cannot orbit "
-                            "(the simulated world with its camera is not running)")
-        rnd = int(self.get("orbit_round", 0))
-        self.bb.set("orbit_round", rnd + 1)
-        target = np.asarray(self.bb.get("target"), float)
-        here = _pose(self)
-        stances = [here]
-        if self.port.has_base():
-            stances = [stance_around(target, here, s.standoff, a, s.table_footprint)
-                       for a in s.orbit_stances]
-        per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
-        images: list = []
-        yield from _move(self, s.home, "home before the orbit")
-        for k, stance in enumerate(stances):
-            if self.port.has_base() and not _arrived(_pose(self), stance):
-                if k > 0:  # the arm is still at the last view: fold it before driving
-                    yield from _move(self, s.home, "fold before the next stance")
-                self.say(f"round {rnd + 1}: to stance {k + 1}/{len(stances)}",
-                         k / len(stances))
-                yield from _drive(self, stance, s.timeouts["drive"], f"orbit stance {k + 1}")
-            base = _pose(self)
-            arm_in_map = _arm_in_map(self, base)
-            views = geo.views_in_reach(target, arm_in_map, s.tool_from_camera, s.arm_model,
-                                       per_stance, (s.orbit_min_distance, s.orbit_distance),
-                                       floor=float(target[2]) + s.orbit_floor,
-                                       table=s.table_footprint, path_from=s.home)
-            for i, view in enumerate(views):
-                self.say(f"round {rnd + 1}, stance {k + 1}/{len(stances)}: view {i + 1}/"
-                         f"{len(views)}", (k + i / max(len(views), 1)) / len(stances))
-                if i > 0:  # via home: the straight joint moves from home were checked clear
-                    yield from _move(self, s.home, "between orbit views")
-                out = yield self.port.arm_move(view.joints, s.move_timeout)
-                if not out.ok:
-                    if out.code in ("arm_refused", "out_of_range"):
-                        continue  # this view is lost; the others may still do
-                    self.require(out, "arm_failed", f"orbit view {i + 1}")
-                reached = out.value if out.value is not None else view.joints
-                shot = yield self.port.capture(s.camera_timeout)
-                frame = self.require(shot, "camera_failed", f"image {i + 1}")
-                cam = geo.camera_pose(reached, arm_in_map, s.tool_from_camera, s.arm_model)
-                images.append((f"view_{rnd}_{k}_{i:03d}.png", frame, cam))
-        if len(images) < s.min_views:
-            raise self.fail("orbit_unreachable", f"only {len(images)} images taken from "
-                            f"{len(stances)} stance(s) (at least {s.min_views} needed)")
-        yield from _move(self, s.home, "fold after the orbit")
-        self.bb.set("images", images)
-        self.say(f"{len(images)} images", 1.0)
-
-
 class BuildModel(Stage):
     """Reconstructs the object's oriented cloud from the orbit images in a worker process
     (perception pipeline), reporting its progress."""
@@ -202,41 +86,6 @@ class BuildModel(Stage):
         self.bb.set("cloud", self.require(out, "model_failed"))
 
 
-def stance_around(target: np.ndarray, base_pose: tuple[float, float, float],
-                  standoff: float, angle: float = 0.0, table: object = None,
-                  radius: float = 0.33) -> tuple[float, float, float]:
-    """The stance `standoff` m from the target, facing it, turned by `angle` rad about
-    the target from the line to the base's current position (map). With a known `table`
-    (behaviors.work.TableSpec) the stance moves out along that line until the base's
-    disc (`radius` m, with clearance) is off the table."""
-    x, y, _ = base_pose
-    bearing = math.atan2(y - target[1], x - target[0]) + angle
-    c, s = math.cos(bearing), math.sin(bearing)
-    d = standoff
-    if table is not None:
-        cx, cy = table.center[0], table.center[1]
-        hx, hy = table.size[0] / 2 + radius, table.size[1] / 2 + radius
-        while d < standoff + 3.0 and abs(target[0] + d * c - cx) < hx and \
-                abs(target[1] + d * s - cy) < hy:
-            d += 0.01
-    bx, by = target[0] + d * c, target[1] + d * s
-    return (float(bx), float(by), math.atan2(target[1] - by, target[0] - bx))
-
-
-def stance_for(target: np.ndarray, base_pose: tuple[float, float, float],
-               standoff: float) -> tuple[float, float, float]:
-    """Where the base stops: `standoff` m from the target on the line from the base's
-    current position, facing it (map)."""
-    x, y, _ = base_pose
-    d = np.array([target[0] - x, target[1] - y])
-    dist = float(np.linalg.norm(d))
-    if dist < 1e-6:
-        return base_pose
-    u = d / dist
-    theta = math.atan2(u[1], u[0])
-    return (float(target[0] - standoff * u[0]), float(target[1] - standoff * u[1]), theta)
-
-
 class PlanGrasp(Stage):
     """Plans grasps on the model in a worker process. The stance is where the base will
     stand. With a base and a known table: the stop pose is chosen with the grasp around
@@ -252,7 +101,7 @@ class PlanGrasp(Stage):
     def script(self) -> Script:
         s = self.settings
         points, normals = self.bb.get("cloud")
-        here = _pose(self)
+        here = pose_of(self)
         stance = (stance_for(np.asarray(self.bb.get("target")), here, s.standoff)
                   if self.port.has_base() else here)
         if self.port.has_base() and s.table_footprint is not None:
@@ -280,7 +129,7 @@ class PlanGrasp(Stage):
             spec = StanceSpec(stance, s.base_from_plate @ mount_pose(s.arm_model),
                               predict_covariance(p_now, here, stance),
                               np.eye(3) * s.model_sigma ** 2)
-        job = ProcessJob(plan_grasps, points, normals, table, _arm_in_map(self, stance),
+        job = ProcessJob(plan_grasps, points, normals, table, arm_in_map(self, stance),
                          list(self.get("excluded", [])), s.planner_top, s.approach, s.lift,
                          spec, name="plan")
         out = yield job
@@ -301,10 +150,10 @@ class DriveBase(Stage):
             self.say("no base on this robot: the arm works from where it stands", 1.0)
             return
         stance = self.bb.get("stance")
-        if _arrived(_pose(self), stance):
+        if arrived(pose_of(self), stance):
             self.say("already at the stance", 1.0)
             return
-        yield from _drive(self, stance, self.settings.timeouts["drive"], "drive to the stance")
+        yield from drive(self, stance, self.settings.timeouts["drive"], "drive to the stance")
 
 
 class DriveToObserve(Stage):
@@ -318,10 +167,10 @@ class DriveToObserve(Stage):
         if not self.port.has_base():
             self.say("no base on this robot: the arm works from where it stands", 1.0)
             return
-        here = _pose(self)
+        here = pose_of(self)
         stance = stance_around(np.asarray(self.bb.get("target")), here, self.settings.standoff,
                                table=self.settings.table_footprint)
-        if _arrived(here, stance):
+        if arrived(here, stance):
             self.say("already at the stance", 1.0)
             return
         self.say(f"to the stance ({stance[0]:.2f}, {stance[1]:.2f}) m", 0.0)
@@ -377,13 +226,13 @@ class Correct(Stage):
             raise self.fail("unreachable", f"{note}; the grasp ({grasp.width * 1000:.0f} mm) "
                             f"with ±{residual * 1000:.0f} mm of residual error does not fit "
                             f"the {opening * 1000:.0f} mm opening: re-planning")
-        here = _pose(self)
+        here = pose_of(self)
         stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
         rc = recheck_grasp(pose, stance,
                            lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
-        q = geo.solve(rc.pose, _arm_in_map(self), s.arm_model, grasp.joints)
+        q = geo.solve(rc.pose, arm_in_map(self), s.arm_model, grasp.joints)
         if q is None:
             raise self.fail("unreachable", "from where the base stopped the re-fitted "
                             "grasp has no IK solution")
@@ -420,7 +269,7 @@ class Correct(Stage):
         fits them in a worker: (T or None, line, seen) or a line saying why not."""
         s = self.settings
         points, normals = self.bb.get("cloud")
-        arm = _arm_in_map(self)
+        arm = arm_in_map(self)
         views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model, 400,
                                    (s.correct_distance - 0.06, s.correct_distance + 0.06),
                                    max_off_axis=s.correct_off_axis,
@@ -435,7 +284,7 @@ class Correct(Stage):
         shots = []
         for i, view in enumerate(views):
             self.say(f"re-observing: view {i + 1}/{len(views)}", 0.5 * i / len(views))
-            yield from _move(self, s.home, "between re-observation views")
+            yield from move(self, s.home, "between re-observation views")
             out = yield self.port.arm_move(view.joints, s.move_timeout)
             if not out.ok:
                 continue
@@ -444,7 +293,7 @@ class Correct(Stage):
             frame = self.require(shot, "camera_failed", f"re-observation image {i + 1}")
             shots.append((frame, geo.camera_pose(reached, arm, s.tool_from_camera,
                                                  s.arm_model)))
-        yield from _move(self, s.home, "fold after re-observing")
+        yield from move(self, s.home, "fold after re-observing")
         if len(shots) < 3:
             return f"no view registration ({len(shots)} images)"
         table_z = (float(s.table_footprint.center[2]) if s.table_footprint is not None
@@ -499,7 +348,7 @@ class Approach(Stage):
     def script(self) -> Script:
         s = self.settings
         grasp: PlannedGrasp = self.bb.get("grasp")
-        arm = _arm_in_map(self)
+        arm = arm_in_map(self)
         q_pre = geo.solve(geo.backed_off(grasp.pose, s.approach), arm, s.arm_model,
                           grasp.joints)
         q_at = geo.solve(grasp.pose, arm, s.arm_model, grasp.joints)
@@ -514,9 +363,9 @@ class Approach(Stage):
             raise self.fail("arm_failed", f"the gripper did not open fully ({fraction:.2f} "
                             "open): not approaching with a half-open hand")
         self.say("pre-grasp", 0.3)
-        yield from _move(self, q_pre, "pre-grasp")
+        yield from move(self, q_pre, "pre-grasp")
         self.say("grasp pose", 0.7)
-        yield from _move_along(self, geo.backed_off(grasp.pose, s.approach), grasp.pose, arm,
+        yield from move_along(self, geo.backed_off(grasp.pose, s.approach), grasp.pose, arm,
                                q_pre, "grasp pose")
 
 
@@ -530,10 +379,10 @@ class BackOff(Stage):
     def script(self) -> Script:
         s = self.settings
         grasp: PlannedGrasp = self.bb.get("grasp")
-        q = geo.solve(geo.backed_off(grasp.pose, 2 * s.approach), _arm_in_map(self),
+        q = geo.solve(geo.backed_off(grasp.pose, 2 * s.approach), arm_in_map(self),
                       s.arm_model, grasp.joints)
         self.say("backing off", 0.0)
-        yield from _move(self, s.home if q is None else q, "back off")
+        yield from move(self, s.home if q is None else q, "back off")
 
 
 def _holding(stage: Stage) -> Script:
@@ -580,7 +429,7 @@ class CloseGripper(Stage):
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             self.say(f"gripper closed empty ({fraction:.2f} open): backing off", 0.5)
             yield self.port.arm_gripper(False, s.move_timeout)
-            q = geo.solve(geo.backed_off(grasp.pose, s.approach), _arm_in_map(self),
+            q = geo.solve(geo.backed_off(grasp.pose, s.approach), arm_in_map(self),
                           s.arm_model, grasp.joints)
             if q is not None:
                 yield self.port.arm_move(q, s.move_timeout)
@@ -599,11 +448,11 @@ class Lift(Stage):
     def script(self) -> Script:
         s = self.settings
         grasp: PlannedGrasp = self.bb.get("grasp")
-        q = geo.solve(geo.raised(grasp.pose, s.lift), _arm_in_map(self), s.arm_model,
+        q = geo.solve(geo.raised(grasp.pose, s.lift), arm_in_map(self), s.arm_model,
                       grasp.joints)
         if q is None:
             raise self.fail("unreachable", "the lift pose is out of reach")
-        yield from _move(self, q, "lift")
+        yield from move(self, q, "lift")
         fraction = yield from _holding(self)
         if fraction <= s.empty_fraction:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
@@ -622,14 +471,14 @@ class Carry(Stage):
     def script(self) -> Script:
         s = self.settings
         task: PickTask = self.bb.get("task")
-        yield from _move(self, s.home, "carry pose")
+        yield from move(self, s.home, "carry pose")
         if task.place is not None and self.port.has_base():
             if _place_joints(self, task) is not None:
                 self.say("the place is within reach from here", 1.0)
                 return
-            stance = stance_around(task.place, _pose(self), s.standoff,
+            stance = stance_around(task.place, pose_of(self), s.standoff,
                                    table=s.table_footprint)
-            yield from _drive(self, stance, s.timeouts["carry"], "drive to the place")
+            yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
 
 
 def _place_joints(stage: Stage, task: PickTask) -> tuple[np.ndarray, np.ndarray] | None:
@@ -638,7 +487,7 @@ def _place_joints(stage: Stage, task: PickTask) -> tuple[np.ndarray, np.ndarray]
     s = stage.settings
     grasp: PlannedGrasp = stage.bb.get("grasp")
     at = geo.raised(geo.placed(grasp.pose, stage.bb.get("target"), task.place), 0.005)
-    arm = _arm_in_map(stage)
+    arm = arm_in_map(stage)
     q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
     q_at = geo.solve(at, arm, s.arm_model, grasp.joints)
     return None if q_above is None or q_at is None else (q_above, q_at)
@@ -661,12 +510,12 @@ class Place(Stage):
         if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
         q_above, q_at = joints
-        yield from _move(self, q_above, "above the place")
-        yield from _move(self, q_at, "place")
+        yield from move(self, q_above, "above the place")
+        yield from move(self, q_at, "place")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "place_failed", "release")
         self.bb.set("holding", False)
-        yield from _move(self, q_above, "retreat")
+        yield from move(self, q_above, "retreat")
 
 
 class GoHome(Stage):
@@ -675,4 +524,4 @@ class GoHome(Stage):
     stage = "home"
 
     def script(self) -> Script:
-        yield from _move(self, self.settings.home, "home")
+        yield from move(self, self.settings.home, "home")

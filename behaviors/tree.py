@@ -27,6 +27,7 @@ from py_trees.common import Access, Status
 from py_trees.composites import Selector, Sequence
 
 from . import stages as st
+from .orbit import Orbit
 from .ports import RobotPort
 from .settings import PickSettings
 from .stage import Context, StageTimeout
@@ -76,7 +77,7 @@ def build_pick_tree(port: RobotPort, settings: PickSettings, ns: str | None = No
         st.ModelSupplied(ctx, "Model supplied with the task"),
         RetryOn(ctx, "Re-orbit with more views",
                 Sequence("Orbit and model", memory=True, children=[
-                    timed(st.Orbit(ctx)), timed(st.BuildModel(ctx))]),
+                    timed(Orbit(ctx)), timed(st.BuildModel(ctx))]),
                 settings.model_retries + 1, MODEL_RETRYABLE),
     ])
     approach = Selector("Approach or recover", memory=True, children=[

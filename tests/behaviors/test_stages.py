@@ -10,6 +10,7 @@ from py_trees.common import Access, Status
 
 from behaviors import stages as st
 from behaviors.geometry import map_from_arm
+from behaviors.orbit import Orbit
 from behaviors.stage import StageTimeout
 from behaviors.task import PickTask
 from behaviors.work import PlannedGrasp
@@ -96,7 +97,7 @@ def test_empty_close_is_a_failed_grasp(ctx, io, tick):
 
 def test_orbit_without_camera_says_so(ctx, tick):
     put(ctx, target=np.array([0.32, 0.0, 0.1]), pose=(0.0, 0.0, 0.0), orbit_round=0)
-    orbit = st.Orbit(ctx)
+    orbit = Orbit(ctx)
     assert tick(orbit) == Status.FAILURE
     failure = read(ctx, "failure")
     assert failure["code"] == "camera_absent" and "camera" in failure["message"]
@@ -248,7 +249,7 @@ def test_orbit_flies_views_and_takes_images(hub, arm, settings, tick, tmp_path):
         quick = dataclasses.replace(settings, orbit_views_per_stance=3, min_views=3)
         ctx = Context(io, quick, f"/orbit_{uuid.uuid4().hex[:6]}")
         put(ctx, target=np.array([0.32, 0.0, 0.08]), pose=(0.0, 0.0, 0.0), orbit_round=0)
-        orbit = st.Orbit(ctx)
+        orbit = Orbit(ctx)
         assert tick(orbit, timeout=120.0) == Status.SUCCESS, read(ctx, "failure")
         images = read(ctx, "images")
         assert len(images) == 3 and read(ctx, "orbit_round") == 1

@@ -70,7 +70,7 @@ def test_orbit_views_keep_the_hand_above_the_table_along_every_checked_path() ->
     s = PickSettings(base_from_plate=geo.xyz_yaw((0.10, 0.0, 0.237, 0.0)))
     table = TableSpec((1.0, 0.0, 0.43), (0.6, 0.8))
     target = np.array([0.9, 0.1, 0.45])
-    from behaviors.stages import stance_around
+    from behaviors.stances import stance_around
 
     stance = stance_around(target, (0.0, 0.0, 0.0), s.standoff, 0.6, table)
     arm = geo.map_from_arm(stance, s.base_from_plate, s.arm_model)

@@ -1,0 +1,70 @@
+"""The motions every stage of the pick is made of: where the base stands, driving it
+around the table, moving the arm (one move, or the tool along a straight line). Each is
+a generator for a `Stage` script (it yields pending work; docs/app.md "The pick tree").
+Frames: base poses (x, y, θ) in map (m, rad); tool poses 4×4 in map."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import geometry as geo
+from .stage import Script, Stage
+from .work import drive_route
+
+
+def pose_of(stage: Stage) -> tuple[float, float, float]:
+    """The base pose the daemon last wrote (map; the origin without a base)."""
+    pose = stage.get("pose")
+    return (0.0, 0.0, 0.0) if pose is None else (float(pose[0]), float(pose[1]), float(pose[2]))
+
+
+def arm_in_map(stage: Stage, base_pose: tuple[float, float, float] | None = None) -> np.ndarray:
+    """The arm frame in map with the base at `base_pose` (default: where it is)."""
+    s = stage.settings
+    return geo.map_from_arm(base_pose or pose_of(stage), s.base_from_plate, s.arm_model)
+
+
+def arrived(here: tuple[float, float, float], stance: tuple[float, float, float],
+             distance: float = 0.02, angle: float = 0.03) -> bool:
+    """Whether the base at `here` already stands at `stance` (within m, rad)."""
+    return math.hypot(stance[0] - here[0], stance[1] - here[1]) < distance and \
+        abs(math.remainder(stance[2] - here[2], 2 * math.pi)) < angle
+
+
+def drive(stage: Stage, goal: tuple[float, float, float], timeout: float, what: str
+           ) -> Script:
+    """Drive the base to `goal` (map) in straight lines around the known table
+    (`work.drive_route`); StageFailed drive_failed if a leg does not succeed."""
+    route = drive_route(pose_of(stage), goal, stage.settings.table_footprint)
+    for i, pose in enumerate(route):
+        if len(route) > 1:
+            stage.say(f"{what}: leg {i + 1}/{len(route)} to ({pose[0]:.2f}, {pose[1]:.2f})",
+                      i / len(route))
+        out = yield stage.port.base_goto(pose, timeout)
+        stage.require(out, "drive_failed", what)
+
+
+def move_along(stage: Stage, start: np.ndarray, end: np.ndarray, arm: np.ndarray,
+                q_start, what: str, step: float = 0.015) -> Script:
+    """Move the tool from pose `start` to `end` (map, same orientation) along the line in
+    moves of at most `step` m: a Katana move runs every motor at its own speed, so one
+    long move leaves the line (docs/sim.md); each waypoint solved on the last one's
+    branch. StageFailed unreachable when a waypoint has no IK solution."""
+    s = stage.settings
+    n = max(1, int(math.ceil(np.linalg.norm(end[:3, 3] - start[:3, 3]) / step)))
+    q = q_start
+    for k in range(1, n + 1):
+        pose = np.array(end, dtype=float)
+        pose[:3, 3] = start[:3, 3] + (end[:3, 3] - start[:3, 3]) * k / n
+        q = geo.solve(pose, arm, s.arm_model, q)
+        if q is None:
+            raise stage.fail("unreachable", f"{what}: waypoint {k}/{n} out of reach")
+        yield from move(stage, q, what)
+
+
+def move(stage: Stage, joints, what: str) -> Script:
+    """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
+    out = yield stage.port.arm_move(joints, stage.settings.move_timeout)
+    stage.require(out, "arm_failed", what)
