@@ -16,6 +16,10 @@ voxel of it. Shifting the axis by s along the lever direction changes every τ_i
 |Σ τ| → max(0, |Σ τ| − N·(v/2)·‖ĝ × x‖) for the N solid voxels (docs/method.md). This is
 what lets the centred grasp of a box whose middle falls between two voxel columns score
 F2 = 1.
+
+The sums run over the solid's columns along gravity, each weighted by its voxel count
+(:func:`_columns`): the same sums, over a few hundred columns instead of a thousand
+voxels (docs/method.md).
 """
 
 from __future__ import annotations
@@ -33,20 +37,22 @@ def gravity_balance(
     chunk_elements: int = 1 << 18,
 ) -> tuple[Array, Array]:
     """(M, F2) for grasp axes through ``p1`` along ``x`` (both P×3) over ``solid`` (S×3)."""
+    count = len(solid)
+    solid, mass = _columns(solid, gravity)
     lever = np.cross(gravity, x)  # τ_i = (r_i − P1) · (ĝ × x)
     vertical = np.linalg.norm(lever, axis=1) < np.sin(config.axis_gravity_tolerance)
     net = np.empty(len(p1))
     total = np.empty(len(p1))
     positive = np.empty(len(p1))
-    step = max(1, chunk_elements // max(1, len(solid)))
+    step = max(1, chunk_elements // max(1, len(solid)))  # columns, not voxels
     for lo in range(0, len(p1), step):
         sl = slice(lo, lo + step)
         tau = solid @ lever[sl].T - np.einsum("pk,pk->p", p1[sl], lever[sl])[None, :]
-        net[sl] = tau.sum(axis=0)
-        total[sl] = np.abs(tau).sum(axis=0)
-        positive[sl] = np.clip(tau, 0.0, None).sum(axis=0)
+        net[sl] = mass @ tau
+        total[sl] = mass @ np.abs(tau)
+        positive[sl] = mass @ np.clip(tau, 0.0, None)
     negative = total - positive
-    slack = len(solid) * 0.5 * config.voxel_size * np.linalg.norm(lever, axis=1)
+    slack = count * 0.5 * config.voxel_size * np.linalg.norm(lever, axis=1)
     net = np.maximum(0.0, np.abs(net) - slack)
     tiny = 1e-12 * np.maximum(total, 1e-300)
     one_sided = (positive <= tiny) | (negative <= tiny)
@@ -56,3 +62,23 @@ def gravity_balance(
     f2 = np.where(moment <= config.moment_threshold, 1.0, np.exp(moment))
     f2 = np.where(one_sided & ~vertical, np.inf, f2)
     return moment, f2
+
+
+def _columns(solid: Array, gravity: Array) -> tuple[Array, Array]:
+    """The solid as its columns along gravity: (one centre per column, voxels in it).
+
+    Every torque τ_i = (r_i − P1)·(ĝ × x) ignores r_i's component along ĝ, so the voxels
+    of one column (the same position across gravity) all have the same τ, and each sum
+    over voxels is a sum over columns weighted by their voxel counts. When gravity runs
+    along a lattice axis the voxels of a column share their other coordinates exactly;
+    otherwise most columns hold one voxel and nothing is gained (nor changed).
+    """
+    if len(solid) == 0:
+        return solid, np.zeros(0)
+    axis = int(np.argmax(np.abs(gravity)))
+    if np.count_nonzero(gravity) != 1:
+        return solid, np.ones(len(solid))
+    across = np.delete(solid, axis, axis=1)
+    keys, first, mass = np.unique(across, axis=0, return_index=True, return_counts=True)
+    del keys
+    return solid[first], mass.astype(np.float64)

@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
-from grasp.contact import PairTable, Reject, evaluate_contacts, pair_table
+from grasp.contact import PairTable, Reject, evaluate_contacts, evaluate_grid, pair_table, pairs_of
 from grasp.frames import reference_axes
+from grasp.lattice import LatticeIndex
 from grasp.reach import ApproachPlane, plane_angles
 
 Array = NDArray[np.float64]
@@ -77,6 +78,9 @@ class Support:
     column_top: Array | None = None
     """Per surface voxel, the height of the highest voxel in its and the 8 neighbouring
     voxel columns: how tall the object is there."""
+    index: LatticeIndex | None = None
+    """The surface voxels' neighbourhood index (:mod:`grasp.lattice`), shared by every
+    pair table of one plan; None: each builds its own."""
 
     @staticmethod
     def of(centres: Array, table: float | None, voxel: float) -> Support:
@@ -172,7 +176,7 @@ def _frame_pairs(centres: Array, frames: Frames, config: PlannerConfig, support:
                  rows_shift: Array | None = None) -> tuple[NDArray[np.int8], PairTable]:
     return pair_table(centres, frames.p1, frames.x, frames.z0, frames.y0, config,
                       shift=support.shift_bound(frames.p1, frames.x, config),
-                      rows_shift=rows_shift)
+                      rows_shift=rows_shift, index=support.index)
 
 
 def _subtable(pairs: PairTable, groups: NDArray[np.int64]) -> PairTable:
@@ -201,8 +205,8 @@ def _grid(pairs: PairTable, centres: Array, normals: Array, frames: Frames,
     count = len(angles)
     half = count // 2 if count % 2 == 0 else count
     x = frames.x[frame_ids]
-    res = evaluate_contacts(pairs, normals, x, np.cos(angles[:half])[:, None],
-                            np.sin(angles[:half])[:, None], config)
+    res = evaluate_grid(pairs, normals, x, np.cos(angles[:half])[:, None],
+                        np.sin(angles[:half])[:, None], config)
     values = [getattr(res, f) for f in _FIELDS]
     if half != count:
         values = [np.concatenate([v, v]) for v in values]
@@ -268,14 +272,8 @@ def _explicit_with_farthest(
         return Candidates(np.zeros(0, dtype=np.int64), empty, empty, empty,
                           np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), empty,
                           empty), (np.zeros(0, dtype=np.int64) if want_farthest else None)
-    sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
-    counts = sizes[group]
-    cand_of_row = np.repeat(np.arange(len(group)), counts)
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    rows = pairs.group_start[group][cand_of_row] + np.arange(counts.sum()) - first[cand_of_row]
-    table = PairTable(first, cand_of_row, pairs.voxel[rows], pairs.a[rows], pairs.b[rows],
-                      pairs.d[rows])
-    row_angle = angle[cand_of_row]
+    table = pairs_of(pairs, group)
+    row_angle = angle[table.group]
     ids = frame_ids[group]
     offset = support.offsets(frames.p1[ids], frames.x[ids], frames.z0[ids], frames.y0[ids],
                              np.cos(angle)[None, :], np.sin(angle)[None, :], config)
@@ -338,7 +336,8 @@ def make_candidates(centres: Array, normals: Array, gravity: Array, plane: Appro
     ``table``: the support plane z = table (m, cloud frame), for the pads' offsets along
     the approach (fingertip grasps, :func:`pad_offset`); None: pads centred on P1.
     """
-    support = Support.of(centres, table, config.voxel_size)
+    support = replace(Support.of(centres, table, config.voxel_size),
+                      index=LatticeIndex.build(centres, config.voxel_size))
     x = -normals
     z0, y0 = reference_axes(x, gravity)
     frames = Frames(np.arange(len(centres)), x, z0, y0)

@@ -11,10 +11,15 @@ exp(S0 / S) below.
 The work is organised as a table of (P1, voxel) *pairs* whose in-plane distance could put
 the voxel in the pad rectangle at some rotation (a sparse list, grouped by P1; a P1 that
 a voxel inside the pad's inscribed circle rules out at every rotation gets no rows). The
-rows are split into those at d ≤ δ (finger 1's side) and beyond (finger 2's); each side's
-footprint at every rotation is one broadcast over its rows, and each per-candidate
-quantity one ``reduceat`` over them. The definitions are checked candidate by candidate
-against a direct evaluation in tests/grasp/test_grasp_contact_reference.py.
+pairs are found through a neighbourhood index of the voxel lattice (:mod:`grasp.lattice`):
+each chunk of P1s meets only the voxels of the lattice cubes near its closing lines, so
+the cost follows the pairs near the lines, not P1s × voxels. The rows are split into
+those at d ≤ δ (finger 1's side) and beyond (finger 2's); each side's footprint at every
+rotation is one broadcast over its rows, and each per-candidate quantity one ``reduceat``
+over them. The few *extreme* rows (behind finger 1 beyond its tolerance, or beyond the
+widest opening) settle many candidates alone (:func:`settled_at_once`); only the others
+are evaluated in full. The definitions are checked candidate by candidate against a
+direct evaluation in tests/grasp/test_grasp_contact_reference.py.
 """
 
 from __future__ import annotations
@@ -26,9 +31,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from grasp.config import PlannerConfig
+from grasp.lattice import LatticeIndex
 
 Array = NDArray[np.float64]
 _EPS = 1e-9
+_FOOT_TOL = 1e-7
+"""How far (m) outside the pad rectangle a voxel centre still counts as in it."""
 
 
 class Reject(IntEnum):
@@ -76,77 +84,90 @@ def pad_reach(config: PlannerConfig, shift: Array | float = 0.0) -> tuple[Array,
     return r2, inner**2
 
 
+NEAR_LEVEL = 1
+"""The lattice index's level whose nodes (cubes of 4 × 4 × 4 voxels) select the voxels a
+chunk of P1s is paired with."""
+
+
 def pair_table(
     centres: Array, p1: NDArray[np.int64], x: Array, z0: Array, y0: Array,
-    config: PlannerConfig, chunk_elements: int = 1 << 16, shift: Array | None = None,
-    rows_shift: Array | None = None,
+    config: PlannerConfig, shift: Array | None = None, rows_shift: Array | None = None,
+    index: LatticeIndex | None = None, chunk: int = 64, chunk_elements: int = 1 << 16,
 ) -> tuple[NDArray[np.int8], PairTable]:
     """Per P1, the rejection that holds at every rotation, and the pair rows of the others.
 
     Rows are the voxels within the pad rectangle's circumscribed circle (in-plane) of each
-    P1, P1 itself included; the surviving P1s are the table's groups, in order. A voxel
-    within the *inscribed* circle is in the footprint whatever the rotation: one behind
-    finger 1 or beyond the opening rules its P1 out at once, before any row is kept.
-    ``shift``: per P1, how far its pad centre may move along z (shrinks the inscribed
-    circle); ``rows_shift``: the same for the rows kept (grows the circumscribed circle;
-    default ``shift``).
+    P1, P1 itself included; the surviving P1s are the table's groups, in order, and each
+    group's rows are in voxel order. A voxel within the *inscribed* circle is in the
+    footprint whatever the rotation: one behind finger 1 or beyond the opening rules its
+    P1 out at once. ``shift``: per P1, how far its pad centre may move along z (shrinks
+    the inscribed circle); ``rows_shift``: the same for the rows kept (grows the
+    circumscribed circle; default ``shift``).
+
+    Only voxels near each P1's closing line are visited: the P1s go in chunks of
+    ``chunk`` (consecutive, so neighbours on the lattice), and each chunk is paired with
+    the voxels of the ``index``'s cubes that come within the circle's radius of one of
+    its lines (:meth:`LatticeIndex.near_lines`; built here when not given), one matrix
+    product per chunk. The cost follows the voxels near the lines, not P1s × voxels.
     """
     hand = config.hand
     zero = np.zeros(len(p1))
     _, inner2_all = pad_reach(config, zero if shift is None else shift)
     r2_all, _ = pad_reach(config, (zero if shift is None else shift) if rows_shift is None
                           else rows_shift)
+    if index is None:
+        index = LatticeIndex.build(centres, config.voxel_size)
     tau_all = finger1_tolerance(x, config)
     too_wide = hand.max_opening + width_tolerance(config) + 1e-9
     code = np.zeros(len(p1), dtype=np.int8)
+    own_all = centres[p1]
+    line, node = index.near_lines(own_all, x, np.sqrt(r2_all), NEAR_LEVEL)
+    step = max(chunk, chunk_elements // max(1, len(centres)))
+    bounds = np.searchsorted(line, np.arange(0, len(p1) + step, step))
     rows: list[tuple[NDArray, ...]] = []
-    n = len(centres)
-    step = max(1, chunk_elements // max(1, n))
-    centres_t = np.ascontiguousarray(centres.T)
-    square = np.einsum("vk,vk->v", centres, centres)
     kept = 0
-    for lo in range(0, len(p1), step):
+    for c, lo in enumerate(range(0, len(p1), step)):
         sl = slice(lo, lo + step)
-        own = centres[p1[sl]]
+        local = np.unique(index.voxels(np.unique(node[bounds[c]:bounds[c + 1]]), NEAR_LEVEL))
+        n = len(local)
+        near = centres[local]
+        near_t = np.ascontiguousarray(near.T)
+        square = np.einsum("vk,vk->v", near, near)
+        own = own_all[sl]
         # q = c_v − c_p: depth d = q·x, and the in-plane distance² |q|² − d² (the frame is
         # orthonormal), from two matrix products; a and b only for the rows kept.
-        d = x[sl] @ centres_t
+        d = x[sl] @ near_t
         d -= np.einsum("pk,pk->p", own, x[sl])[:, None]
-        rho2 = own @ centres_t
+        rho2 = own @ near_t
         rho2 *= -2.0
         rho2 += square[None, :]
-        rho2 += square[p1[sl]][:, None]
+        rho2 += np.einsum("pk,pk->p", own, own)[:, None]
         rho2 -= d * d
-        # The rows: every pair within the circumscribed circle (a sparse list, row-major,
-        # so grouped by P1 in order). The inscribed circle lies within it, so its test that
-        # rules a P1 out at once runs on that list, not on the P1 × voxel matrix.
         flat = np.flatnonzero(rho2 <= r2_all[sl, None])
         g, v = flat // n, flat % n
         depth = d.reshape(-1)[flat]
         inner = rho2.reshape(-1)[flat] <= inner2_all[sl][g]
-        chunk = code[sl]
-        chunk[g[inner & (depth > too_wide)]] = Reject.TOO_WIDE
-        chunk[g[inner & (depth < -tau_all[sl][g])]] = Reject.FINGER1_COLLIDES
-        alive = chunk == Reject.NONE
+        part = code[sl]
+        part[g[inner & (depth > too_wide)]] = Reject.TOO_WIDE
+        part[g[inner & (depth < -tau_all[sl][g])]] = Reject.FINGER1_COLLIDES
+        alive = part == Reject.NONE
         keep = alive[g]
         g, v, depth = g[keep], v[keep], depth[keep]
+        q = near[v] - own[g]
         live = np.flatnonzero(alive)
-        rows.append((np.searchsorted(live, g) + kept, v, _along(z0[sl], own, centres_t, g, v),
-                     _along(y0[sl], own, centres_t, g, v), depth))
+        rows.append((np.searchsorted(live, g) + kept, local[v],
+                     np.einsum("ik,ik->i", q, z0[sl][g]), np.einsum("ik,ik->i", q, y0[sl][g]),
+                     depth))
         kept += live.size
     if len(rows) == 1:
         group, voxel, a, b, d = rows[0]
-    else:
+    elif rows:
         group, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
+    else:
+        group = voxel = np.zeros(0, dtype=np.int64)
+        a = b = d = np.zeros(0)
     start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if group.size else group
     return code, PairTable(start, group, voxel, a, b, d)
-
-
-def _along(axis: Array, own: Array, centres_t: Array, g: NDArray[np.int64],
-           v: NDArray[np.int64]) -> Array:
-    """(c_v − c_p)·axis_p for the pairs (g, v) of P1s ``own`` (P×3) with ``axis`` (P×3): one
-    P×V matrix product and a gather, cheaper than gathering the pairs' offset vectors."""
-    return (axis @ centres_t)[g, v] - np.einsum("pk,pk->p", own, axis)[g]
 
 
 def width_tolerance(config: PlannerConfig) -> float:
@@ -175,7 +196,7 @@ def footprint(a: Array, b: Array, cos: Array, sin: Array, config: PlannerConfig,
         z -= offset.astype(np.float32)
     np.abs(y, out=y)
     np.abs(z, out=z)
-    tol = 1e-7
+    tol = _FOOT_TOL
     return (y <= 0.5 * config.hand.pad_width + tol) & (z <= 0.5 * config.hand.pad_length + tol)
 
 
@@ -285,10 +306,78 @@ def evaluate_contacts(
     f1[ok] = np.where(contacts[ok] >= s0, 1.0, np.exp(s0 / safe[ok]))
     farthest = None
     if want_farthest:
+        # the lowest-numbered voxel at d2: independent of the rows' order within a group
         r, e = np.nonzero(foot_far & (d_far >= d2[:, far_group]))
-        cell, first = np.unique(r * groups + far_group[e], return_index=True)
+        cell = r * groups + far_group[e]  # non-decreasing: rotation-major, groups in order
         farthest = np.full(rotations * groups, -1, dtype=np.int64)
-        farthest[cell] = pairs.voxel[far_rows[e[first]]]
+        if cell.size:
+            first = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+            farthest[cell[first]] = np.minimum.reduceat(pairs.voxel[far_rows[e]], first)
         farthest = farthest.reshape(rotations, groups)
-    return ContactResult(f1, np.where(ok, width, np.nan), contacts, reject, farthest,
-                         np.where(ok, d1, np.nan))
+    return ContactResult(f1, np.where(ok, width, np.nan), np.where(ok, contacts, 0), reject,
+                         farthest, np.where(ok, d1, np.nan))
+
+
+def settled_at_once(pairs: PairTable, x: Array, cos: Array, sin: Array, config: PlannerConfig
+                    ) -> NDArray[np.int8]:
+    """The rejection (R×G) that a few rows decide alone, NONE where the rest must be seen.
+
+    A footprint row behind finger 1 beyond its tolerance makes d1 < −τ (finger 1
+    collides, the rule that outranks the others); one beyond the widest opening makes
+    d2 − d1 > that opening with d1 ≤ 0 (too wide: the row is finger 2's and counts as
+    its contact, so "no far side" cannot hold). Those *extreme* rows are few: their
+    footprints at every rotation are cheap, and the candidates they settle need no other
+    row. ``cos``/``sin``: R×1, the same rotations for every group.
+    """
+    groups = len(pairs.group_start)
+    too_wide = config.hand.max_opening + width_tolerance(config) + _EPS
+    behind_limit = -finger1_tolerance(x, config) - _EPS
+    behind = pairs.d < behind_limit[pairs.group]
+    wide = pairs.d > too_wide
+    code = np.zeros((cos.shape[0], groups), dtype=np.int8)
+    for rows, label in ((np.flatnonzero(wide), Reject.TOO_WIDE),
+                        (np.flatnonzero(behind), Reject.FINGER1_COLLIDES)):
+        if rows.size:
+            r, e = np.nonzero(footprint(pairs.a[rows], pairs.b[rows], cos, sin, config))
+            code[r, pairs.group[rows[e]]] = label
+    return code
+
+
+def evaluate_grid(pairs: PairTable, normals: Array, x: Array, cos: Array, sin: Array,
+                  config: PlannerConfig) -> ContactResult:
+    """:func:`evaluate_contacts` for every rotation (R×1 ``cos``/``sin``) of every group,
+    pads centred, with the same results; the candidates :func:`settled_at_once` rejects
+    are not evaluated further (their contact count is 0). When they are many, the others
+    are evaluated one by one with their group's rows, else all as one grid."""
+    code = settled_at_once(pairs, x, cos, sin, config)
+    rotations, groups = code.shape
+    sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
+    open_r, open_g = np.nonzero(code == Reject.NONE)
+    if sizes[open_g].sum() > 0.5 * rotations * len(pairs.group):
+        return evaluate_contacts(pairs, normals, x, cos, sin, config)
+    f1 = np.full(code.shape, np.inf)
+    width = np.full(code.shape, np.nan)
+    near = np.full(code.shape, np.nan)
+    contacts = np.zeros(code.shape, dtype=np.int64)
+    reject = code.copy()
+    if open_g.size:
+        table = pairs_of(pairs, open_g)
+        row_cell = table.group
+        res = evaluate_contacts(table, normals, x[open_g], cos[open_r][row_cell][None, :, 0],
+                                sin[open_r][row_cell][None, :, 0], config)
+        f1[open_r, open_g], width[open_r, open_g] = res.f1[0], res.width[0]
+        near[open_r, open_g], reject[open_r, open_g] = res.near[0], res.reject[0]
+        contacts[open_r, open_g] = res.contacts[0]
+    return ContactResult(f1, width, contacts, reject, None, near)
+
+
+def pairs_of(pairs: PairTable, group: NDArray[np.int64]) -> PairTable:
+    """A table with one group per entry of ``group`` (indices into ``pairs``' groups,
+    repeats allowed): that group's rows, in order."""
+    sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
+    counts = sizes[group]
+    owner = np.repeat(np.arange(len(group)), counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    rows = pairs.group_start[group][owner] + np.arange(counts.sum()) - first[owner]
+    return PairTable(first, owner, pairs.voxel[rows], pairs.a[rows], pairs.b[rows],
+                     pairs.d[rows])

@@ -124,21 +124,36 @@ def check_extent(cloud: OrientedCloud, voxel_size: float) -> None:
 
 
 def _dedupe_order(poses: Array, order: NDArray[np.int64], voxel: float, angle: float,
-                  top: int) -> list[int]:
-    """The first ``top`` of ``order`` that are not the same grasp as a better one."""
+                  top: int, block: int = 128) -> list[int]:
+    """The first ``top`` of ``order`` that are not the same grasp as a better one.
+
+    Two grasps are the same when their origins lie within a voxel and their closing axes
+    (up to sign) and approaches agree within ``angle``. The order goes in blocks: one
+    block's pairwise sameness and its sameness to the grasps kept so far are a few
+    array operations, and the greedy pass over the block reads them.
+    """
     cos_limit = math.cos(angle) + 1e-9  # strictly within: neighbouring rotation steps stay
     kept: list[int] = []
-    for i in order:
-        if kept:
-            k = poses[kept]
-            close = np.linalg.norm(k[:, :3, 3] - poses[i, :3, 3], axis=1) <= voxel + 1e-12
-            same_x = np.abs(k[:, :3, 0] @ poses[i, :3, 0]) > cos_limit
-            same_z = k[:, :3, 2] @ poses[i, :3, 2] > cos_limit
-            if (close & same_x & same_z).any():
+
+    def same(a: Array, b: Array) -> NDArray[np.bool_]:
+        close = np.linalg.norm(a[:, None, :3, 3] - b[None, :, :3, 3], axis=2) <= voxel + 1e-12
+        same_x = np.abs(a[:, :3, 0] @ b[:, :3, 0].T) > cos_limit
+        same_z = a[:, :3, 2] @ b[:, :3, 2].T > cos_limit
+        return close & same_x & same_z
+
+    for lo in range(0, len(order), block):
+        idx = order[lo:lo + block]
+        here = poses[idx]
+        blocked = (same(here, poses[kept]).any(axis=1) if kept
+                   else np.zeros(len(idx), dtype=bool))
+        pairwise = same(here, here)
+        for j in range(len(idx)):
+            if blocked[j]:
                 continue
-        kept.append(int(i))
-        if len(kept) >= top:
-            break
+            kept.append(int(idx[j]))
+            if len(kept) >= top:
+                return kept
+            blocked |= pairwise[j]
     return kept
 
 

@@ -130,17 +130,31 @@ def profile(seed: int = 1) -> dict:
     return out
 
 
-def scaling(repeats: int = 5, factors=(1, 2, 4)) -> list[dict]:
-    """The box lengthened along y (points in proportion): time against voxels."""
+SCALING_FACTORS = (1, 2, 4, 8, 16)
+
+
+def scaling(repeats: int = 3, factors=SCALING_FACTORS) -> list[dict]:
+    """The box lengthened along y (points in proportion): time against voxels.
+
+    Per factor: surface and solid voxels, candidates, the median plan time and its main
+    stages (the contact term F1, the balance term F2, hand collision), and the time per
+    surface voxel, which stays flat when the cost is linear in the voxels.
+    """
     rows = []
     for k in factors:
         progress(f"scaling: box ×{k} …")
         cloud = make_shape("box", 8400 * k)
         stretched = OrientedCloud(cloud.points * np.array([1.0, k, 1.0]), cloud.normals)
-        result, seconds = timed_plan(stretched, repeats, table=TABLE)
-        rows.append({"factor": k, "oriented_points": len(stretched),
-                     "voxels": result.model.voxels, "candidates": result.candidates,
-                     "time_s": seconds, "per_voxel_us": seconds / result.model.voxels * 1e6})
+        result, times = _timed(stretched, repeats, table=TABLE)
+        seconds = statistics.median(times)
+        stages = {key: result.timing[key] for key in ("model_s", "contact_s", "balance_s",
+                                                       "collision_s")}
+        rows.append({"factor": k, "length_m": 0.120 * k, "oriented_points": len(stretched),
+                     "voxels": result.model.voxels, "solid_voxels": result.model.solid_voxels,
+                     "candidates": result.candidates, "time_s": seconds,
+                     "time_min_s": min(times), "stages_s": stages,
+                     "per_voxel_us": seconds / result.model.voxels * 1e6,
+                     "grasps": len(result.grasps)})
     return rows
 
 
@@ -171,5 +185,5 @@ def memory(points: int = 100_000) -> MemoryReport:
     return MemoryReport(points, result.model.voxels, seconds, peak / 2**20, rss)
 
 
-__all__ = ["memory", "pin_one_core", "profile", "scaling", "table1",
+__all__ = ["SCALING_FACTORS", "memory", "pin_one_core", "profile", "scaling", "table1",
            "top_profile"]

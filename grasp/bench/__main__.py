@@ -7,7 +7,15 @@ import sys
 from dataclasses import asdict
 
 from common.cli import OneLineParser, bounded_float, fail, float_list
-from grasp.bench import memory, pin_one_core, profile, progress, scaling, table1
+from grasp.bench import (
+    SCALING_FACTORS,
+    memory,
+    pin_one_core,
+    profile,
+    progress,
+    scaling,
+    table1,
+)
 
 PROG = "python -m grasp.bench"
 
@@ -130,8 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="OUT.png", default=None)
     p.add_argument("--seed", type=int, default=1)
-    s = sub.add_parser("scaling", help="time against voxels: the box lengthened ×1, ×2, ×4")
+    s = sub.add_parser("scaling", help="time against voxels: the box lengthened ×1 … ×16")
     s.add_argument("--json", action="store_true")
+    s.add_argument("--repeats", type=int, default=3)
+    s.add_argument("--factors", type=int, nargs="+", default=list(SCALING_FACTORS),
+                   metavar="K", help="lengthen the box K times (default 1 2 4 8 16)")
     d = sub.add_parser("demo", help="plan on the paper's shapes: Table 1, pictures, Fig. 6/7")
     d.add_argument("--out", default="out/demo", metavar="DIR")
     m = sub.add_parser("memory", help="peak memory planning on a 100,000-point cloud")
@@ -180,13 +191,20 @@ def main(argv: list[str] | None = None) -> int:
     elif args.command == "demo":
         _demo(args.out)
     elif args.command == "scaling":
-        rows = scaling()
+        if min(args.factors) < 1 or max(args.factors) > 64 or args.repeats < 1:
+            fail(PROG, "--factors must be 1 … 64 and --repeats at least 1")
+        rows = scaling(args.repeats, tuple(args.factors))
         if args.json:
             print(json.dumps({"rows": rows}, indent=1))
         else:
+            print(f"{'box':<6} {'length':>7} {'voxels':>7} {'solid':>6} {'cands':>7} "
+                  f"{'time ms':>9} {'F1 ms':>8} {'F2 ms':>7} {'coll ms':>7} {'µs/voxel':>9}")
             for r in rows:
-                print(f"box ×{r['factor']}: {r['voxels']} voxels, {r['candidates']} candidates, "
-                      f"{r['time_s'] * 1000:.2f} ms, {r['per_voxel_us']:.1f} µs per voxel")
+                st = r["stages_s"]
+                print(f"×{r['factor']:<5} {r['length_m'] * 1000:>5.0f}mm {r['voxels']:>7} "
+                      f"{r['solid_voxels']:>6} {r['candidates']:>7} {r['time_s'] * 1000:>9.1f} "
+                      f"{st['contact_s'] * 1000:>8.1f} {st['balance_s'] * 1000:>7.1f} "
+                      f"{st['collision_s'] * 1000:>7.1f} {r['per_voxel_us']:>9.1f}")
     else:
         report = memory(args.points)
         if args.json:
