@@ -138,6 +138,7 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
         orbit_views_per_stance=_get(pick, "orbit_views_per_stance", int, 8, "pick"),
         orbit_stances=_vec(pick, "orbit_stances", len(pick.get("orbit_stances", [0.0, 0.6,
                            -0.6])), (0.0, 0.6, -0.6), "pick"),
+        orbit_max_stances=_get(pick, "orbit_max_stances", int, 4, "pick"),
         model_min_sectors=_get(pick, "model_min_sectors", int, 3, "pick"),
         min_views=_get(pick, "min_views", int, 8, "pick"),
         approach=_get(pick, "approach", (int, float), 0.08, "pick"),

@@ -10,6 +10,8 @@ from py_trees.common import Access
 
 from . import geometry as geo
 from .motions import arm_in_map, arrived, drive, move, pose_of
+from .orbit_plan import plan_orbit
+from .pending import ProcessJob
 from .stage import Script, Stage
 from .stances import stance_around
 
@@ -17,15 +19,51 @@ R, W = Access.READ, Access.WRITE
 
 
 class Orbit(Stage):
-    """Flies the wrist camera around the target: from each stance (with a base: the
-    current one and others on a circle around the target, `orbit_stances` rad apart as
-    seen from it; without: where the arm stands) the views the arm really takes
-    (`geometry.views_in_reach`), one image each, tagged with the camera pose from the
-    joints reached. Each new round (after a failed model) asks for `more_views` times as
-    many views."""
+    """Flies the wrist camera around the target: from each stance the views the arm
+    really takes (`geometry.views_in_reach`), one image each, tagged with the camera
+    pose from the joints reached. Each new round (after a failed model) asks for
+    `more_views` times as many views from the same stances.
+
+    The stances, chosen once per task: with a base and a known table, those around the
+    table whose views together see the target from the most sides (`orbit_plan`, in a
+    worker: about 10 s of geometry); with a base and no table, on a circle about the
+    target `orbit_stances` rad from the bearing the first round started from; without a
+    base, where the arm stands."""
 
     stage = "orbit"
-    keys = {"target": R, "pose": R, "orbit_round": W, "images": W}
+    keys = {"target": R, "pose": R, "orbit_round": W, "orbit_stances": W, "images": W}
+
+    def _stances(self, target: np.ndarray) -> Script:
+        """The stances of this task's orbit (computed in the first round, kept on the
+        blackboard), the nearest to the base first."""
+        s = self.settings
+        here = pose_of(self)
+        if not self.port.has_base():
+            return [here]
+        stances = self.get("orbit_stances")
+        if stances is None:
+            if s.table_footprint is not None:
+                out = yield ProcessJob(plan_orbit, target, here, s.table_footprint,
+                                       s.base_from_plate, s.tool_from_camera, s.arm_model,
+                                       (s.orbit_min_distance, s.orbit_distance),
+                                       float(target[2]) + s.orbit_floor, s.home,
+                                       s.orbit_max_stances, name="orbit-plan")
+                plan = self.require(out, "orbit_unreachable", "choosing the orbit stances")
+                if not plan:
+                    raise self.fail("orbit_unreachable", "no stance around the table from "
+                                    "which the arm sees the target")
+                stances = [st.pose for st in plan]
+            else:
+                stances = [stance_around(target, here, s.standoff, a, None)
+                           for a in s.orbit_stances]
+            self.bb.set("orbit_stances", stances)
+        ordered, left, at = [], list(stances), here
+        while left:  # a chain from where the base stands, nearest next
+            nxt = min(left, key=lambda p: math.hypot(p[0] - at[0], p[1] - at[1]))
+            left.remove(nxt)
+            ordered.append(nxt)
+            at = nxt
+        return ordered
 
     def script(self) -> Script:
         s = self.settings
@@ -35,11 +73,8 @@ class Orbit(Stage):
         rnd = int(self.get("orbit_round", 0))
         self.bb.set("orbit_round", rnd + 1)
         target = np.asarray(self.bb.get("target"), float)
-        here = pose_of(self)
-        stances = [here]
-        if self.port.has_base():
-            stances = [stance_around(target, here, s.standoff, a, s.table_footprint)
-                       for a in s.orbit_stances]
+        self.say(f"round {rnd + 1}: choosing the stances", 0.0)
+        stances = yield from self._stances(target)
         per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
         images: list = []
         yield from move(self, s.home, "home before the orbit")

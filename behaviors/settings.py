@@ -39,8 +39,9 @@ class PickSettings:
     pre-grasp stand-off along the approach axis; lift: the lift height; empty_fraction:
     a closed gripper more closed than this (0 closed … 1 open) holds nothing. table: the
     support surface z in map (None: the lowest model point). standoff: how far from the
-    target the base stops (m, when a base is present). orbit: from each stance (angles
-    about the target from the first, rad; base only) `orbit_views_per_stance` views at
+    target the base stops (m, when a base is present). orbit: from each stance (with a
+    known table, up to `orbit_max_stances` chosen around it; else angles about the target
+    from the first, rad; base only) `orbit_views_per_stance` views at
     `orbit_min_distance`…`orbit_distance` m from the target; the model must show sides
     facing `model_min_sectors` of 8 directions (an orbit from one side sees about 3).
     timeouts per stage (s)."""
@@ -53,6 +54,7 @@ class PickSettings:
     orbit_min_distance: float = 0.12
     orbit_views_per_stance: int = 8
     orbit_stances: tuple[float, ...] = (0.0, 0.6, -0.6)
+    orbit_max_stances: int = 4  # with a known table: stances around it (behaviors/orbit_plan)
     orbit_floor: float = 0.03  # m above the target that camera and tool point keep
     more_views: float = 1.5
     min_views: int = 8
@@ -83,6 +85,10 @@ class PickSettings:
     # full opening (arm_model.gripper.max_opening) is re-planned
     registered_residual: float = 0.003
     drive_residual: float = 0.005
+    # the least pose error (1σ, m and rad) the Correct stage's planar fit assumes of the
+    # base beside the EKF's covariance (its drift model is not the real wheels')
+    prior_floor: float = 0.005
+    prior_floor_angle: float = 0.012
     open_fraction: float = 0.9  # the gripper counts as fully open above this (0 … 1)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

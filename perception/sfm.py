@@ -287,11 +287,18 @@ def reconstruct(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         if not edges:
             raise ReconstructionError("no-overlap", "images do not overlap: no pair of "
                                       "images shares enough matched features")
-        if len(groups[0]) < max(MIN_IMAGES, (n + 1) // 2):
-            raise ReconstructionError(
-                "no-overlap", f"images do not overlap: the largest connected group holds "
-                f"{len(groups[0])} of {n} images")
-        if poses is not None and options.use_known_poses:
+        known = poses is not None and options.use_known_poses
+        # with known poses every group of overlapping images is triangulated in the one
+        # frame the poses share (an orbit from several stances makes one group each);
+        # without, only the largest group can be mapped
+        usable = sum(len(g) for g in groups if len(g) >= MIN_IMAGES) if known else \
+            len(groups[0])
+        if len(groups[0]) < MIN_IMAGES or usable < (n + 1) // 2:
+            held = (f"the groups of {MIN_IMAGES} or more overlapping images hold {usable}"
+                    if known else f"the largest connected group holds {len(groups[0])}")
+            raise ReconstructionError("no-overlap", f"images do not overlap: {held} of {n} "
+                                      "images")
+        if known:
             say("triangulation")
             rec = _triangulate_known(database, image_dir, files, intrinsics, poses, root,
                                      options, lap)
