@@ -87,6 +87,9 @@ def pad_reach(config: PlannerConfig, shift: Array | float = 0.0) -> tuple[Array,
 NEAR_LEVEL = 1
 """The lattice index's level whose nodes (cubes of 4 × 4 × 4 voxels) select the voxels a
 chunk of P1s is paired with."""
+SMALL_MODEL = 1500
+"""Up to this many surface voxels every chunk meets every voxel: the closing lines of an
+object that small pass near most of it, and the index would cost more than it saves."""
 
 
 def pair_table(
@@ -121,18 +124,28 @@ def pair_table(
     too_wide = hand.max_opening + width_tolerance(config) + 1e-9
     code = np.zeros(len(p1), dtype=np.int8)
     own_all = centres[p1]
-    line, node = index.near_lines(own_all, x, np.sqrt(r2_all), NEAR_LEVEL)
     step = max(chunk, chunk_elements // max(1, len(centres)))
-    bounds = np.searchsorted(line, np.arange(0, len(p1) + step, step))
+    everything = len(centres) <= SMALL_MODEL
+    if everything:
+        perm = np.arange(len(p1))
+    else:  # chunks of P1s that are neighbours on the lattice
+        perm = np.argsort(index.keys[p1], kind="stable")
+        line, node = index.near_lines(own_all[perm], x[perm], np.sqrt(r2_all[perm]),
+                                      NEAR_LEVEL)
+        bounds = np.searchsorted(line, np.arange(0, len(p1) + step, step))
+    all_t = np.ascontiguousarray(centres.T)
+    all_square = np.einsum("vk,vk->v", centres, centres)
     rows: list[tuple[NDArray, ...]] = []
-    kept = 0
     for c, lo in enumerate(range(0, len(p1), step)):
-        sl = slice(lo, lo + step)
-        local = np.unique(index.voxels(np.unique(node[bounds[c]:bounds[c + 1]]), NEAR_LEVEL))
-        n = len(local)
-        near = centres[local]
-        near_t = np.ascontiguousarray(near.T)
-        square = np.einsum("vk,vk->v", near, near)
+        sl = np.sort(perm[lo:lo + step])
+        if everything:
+            local, near, near_t, square = None, centres, all_t, all_square
+        else:
+            local = np.unique(index.voxels(np.unique(node[bounds[c]:bounds[c + 1]]),
+                                           NEAR_LEVEL))
+            near = centres[local]
+            near_t, square = all_t[:, local], all_square[local]
+        n = len(near)
         own = own_all[sl]
         # q = c_v − c_p: depth d = q·x, and the in-plane distance² |q|² − d² (the frame is
         # orthonormal), from two matrix products; a and b only for the rows kept.
@@ -150,24 +163,37 @@ def pair_table(
         part = code[sl]
         part[g[inner & (depth > too_wide)]] = Reject.TOO_WIDE
         part[g[inner & (depth < -tau_all[sl][g])]] = Reject.FINGER1_COLLIDES
-        alive = part == Reject.NONE
-        keep = alive[g]
+        code[sl] = part
+        keep = part[g] == Reject.NONE
         g, v, depth = g[keep], v[keep], depth[keep]
         q = near[v] - own[g]
-        live = np.flatnonzero(alive)
-        rows.append((np.searchsorted(live, g) + kept, local[v],
+        rows.append((sl[g], v if local is None else local[v],
                      np.einsum("ik,ik->i", q, z0[sl][g]), np.einsum("ik,ik->i", q, y0[sl][g]),
                      depth))
-        kept += live.size
     if len(rows) == 1:
-        group, voxel, a, b, d = rows[0]
+        owner, voxel, a, b, d = rows[0]
     elif rows:
-        group, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
+        owner, voxel, a, b, d = (np.concatenate([r[i] for r in rows]) for i in range(5))
     else:
-        group = voxel = np.zeros(0, dtype=np.int64)
+        owner = voxel = np.zeros(0, dtype=np.int64)
         a = b = d = np.zeros(0)
+    if not everything and owner.size:  # the P1s' runs of rows back in the P1s' order
+        first = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+        runs = np.argsort(owner[first])
+        length = np.diff(np.r_[first, owner.size])
+        _, take = _runs(first[runs], length[runs])
+        owner, voxel, a, b, d = owner[take], voxel[take], a[take], b[take], d[take]
+    group = np.searchsorted(np.flatnonzero(code == Reject.NONE), owner)
     start = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if group.size else group
     return code, PairTable(start, group, voxel, a, b, d)
+
+
+def _runs(first: NDArray[np.int64], length: NDArray[np.int64]
+          ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(run, position) of every element of the runs [first, first + length), in order."""
+    offset = np.repeat(np.cumsum(length) - length, length)
+    return (np.repeat(np.arange(len(first)), length),
+            np.repeat(first, length) + np.arange(int(length.sum())) - offset)
 
 
 def width_tolerance(config: PlannerConfig) -> float:
@@ -346,28 +372,23 @@ def settled_at_once(pairs: PairTable, x: Array, cos: Array, sin: Array, config: 
 def evaluate_grid(pairs: PairTable, normals: Array, x: Array, cos: Array, sin: Array,
                   config: PlannerConfig) -> ContactResult:
     """:func:`evaluate_contacts` for every rotation (R×1 ``cos``/``sin``) of every group,
-    pads centred, with the same results; the candidates :func:`settled_at_once` rejects
-    are not evaluated further (their contact count is 0). When they are many, the others
-    are evaluated one by one with their group's rows, else all as one grid."""
+    pads centred, with the same results; the groups that :func:`settled_at_once` rejects
+    at every rotation are not evaluated further."""
     code = settled_at_once(pairs, x, cos, sin, config)
-    rotations, groups = code.shape
-    sizes = np.diff(np.append(pairs.group_start, len(pairs.group)))
-    open_r, open_g = np.nonzero(code == Reject.NONE)
-    if sizes[open_g].sum() > 0.5 * rotations * len(pairs.group):
+    open_groups = np.flatnonzero((code == Reject.NONE).any(axis=0))
+    if open_groups.size == code.shape[1]:
         return evaluate_contacts(pairs, normals, x, cos, sin, config)
     f1 = np.full(code.shape, np.inf)
     width = np.full(code.shape, np.nan)
     near = np.full(code.shape, np.nan)
     contacts = np.zeros(code.shape, dtype=np.int64)
     reject = code.copy()
-    if open_g.size:
-        table = pairs_of(pairs, open_g)
-        row_cell = table.group
-        res = evaluate_contacts(table, normals, x[open_g], cos[open_r][row_cell][None, :, 0],
-                                sin[open_r][row_cell][None, :, 0], config)
-        f1[open_r, open_g], width[open_r, open_g] = res.f1[0], res.width[0]
-        near[open_r, open_g], reject[open_r, open_g] = res.near[0], res.reject[0]
-        contacts[open_r, open_g] = res.contacts[0]
+    if open_groups.size:
+        res = evaluate_contacts(pairs_of(pairs, open_groups), normals, x[open_groups], cos,
+                                sin, config)
+        f1[:, open_groups], width[:, open_groups] = res.f1, res.width
+        near[:, open_groups], reject[:, open_groups] = res.near, res.reject
+        contacts[:, open_groups] = res.contacts
     return ContactResult(f1, width, contacts, reject, None, near)
 
 

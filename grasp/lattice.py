@@ -59,6 +59,9 @@ class LatticeIndex:
     centres: Array
     order: NDArray[np.int64]
     levels: tuple[_Level, ...]
+    keys: NDArray[np.int64]
+    """Each voxel's Morton key (in ``centres``' order): sorting by it keeps neighbours
+    together."""
     """levels[0] is the leaf level (:data:`LEAF_LEVEL`), levels[-1] the top."""
 
     @staticmethod
@@ -68,13 +71,13 @@ class LatticeIndex:
         if n == 0:
             empty = np.zeros(0, dtype=np.int64)
             level = _Level(empty, empty, np.zeros((0, 3)), np.zeros(0), None, None)
-            return LatticeIndex(centres, empty, (level,))
+            return LatticeIndex(centres, empty, (level,), empty)
         ijk = np.rint((centres - centres.min(axis=0)) / voxel).astype(np.int64)
         if ijk.max() >= 1 << _BITS:
             raise ValueError("lattice too large for the index")
-        key = morton(ijk)
-        order = np.argsort(key, kind="stable")
-        key = key[order]
+        keys = morton(ijk)
+        order = np.argsort(keys, kind="stable")
+        key = keys[order]
         sorted_centres = centres[order]
         levels: list[_Level] = []
         below: NDArray[np.int64] | None = None
@@ -96,7 +99,7 @@ class LatticeIndex:
                 break
             below = start
             shift += 1
-        return LatticeIndex(centres, order, tuple(levels))
+        return LatticeIndex(centres, order, tuple(levels), keys)
 
     def near_lines(self, point: Array, axis: Array, radius: Array, level: int = 0
                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
