@@ -76,6 +76,14 @@ def placed(grasp_in_map: F, object_at: ArrayLike, place_at: ArrayLike) -> F:
     return out
 
 
+def turned_about(pose: F, point: ArrayLike, yaw: float) -> F:
+    """`pose` (map) turned by `yaw` rad about the vertical line through `point` (map)."""
+    p = np.asarray(point, dtype=np.float64)
+    turn = se2(0.0, 0.0, yaw)
+    turn[:3, 3] = p - turn[:3, :3] @ p
+    return turn @ np.asarray(pose, dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class View:
     """An orbit view the arm can fly: joints (rad) and the camera pose it gives (map)."""

@@ -85,10 +85,11 @@ class PickSettings:
     # full opening (arm_model.gripper.max_opening) is re-planned
     registered_residual: float = 0.003
     drive_residual: float = 0.005
-    # the least pose error (1σ, m and rad) the Correct stage's planar fit assumes of the
-    # base beside the EKF's covariance (its drift model is not the real wheels')
-    prior_floor: float = 0.005
-    prior_floor_angle: float = 0.012
+    # the pose error (1σ, m and rad) the Correct stage's planar fit adds to the EKF's
+    # covariance: after a drive around the table the simulated base was 14–27 mm and
+    # 1–2.4° off its EKF pose, well beyond the EKF's own covariance
+    prior_floor: float = 0.015
+    prior_floor_angle: float = 0.035
     open_fraction: float = 0.9  # the gripper counts as fully open above this (0 … 1)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0

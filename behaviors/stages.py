@@ -23,7 +23,9 @@ from .task import PickTask
 from .work import (
     PlannedGrasp,
     StanceSpec,
+    along,
     build_cloud,
+    object_prior,
     plan_grasps,
     plan_with_stance,
     reobserve_correction,
@@ -96,7 +98,7 @@ class PlanGrasp(Stage):
 
     stage = "plan"
     keys = {"cloud": R, "pose": R, "pose_cov": R, "target": R, "excluded": R, "grasp": W,
-            "stance": W}
+            "stance": W, "task": R}
 
     def script(self) -> Script:
         s = self.settings
@@ -112,7 +114,7 @@ class PlanGrasp(Stage):
                              p_now, s.base_from_plate @ mount_pose(s.arm_model),
                              tuple(self.bb.get("target")), np.eye(3) * s.model_sigma ** 2,
                              list(self.get("excluded", [])), s.planner_top, s.approach,
-                             s.lift, name="plan")
+                             s.lift, task_place(self), name="plan")
             out = yield job
             stance, grasps = self.require(out, "no_grasp")
             self.bb.set("grasp", grasps[0])
@@ -137,6 +139,13 @@ class PlanGrasp(Stage):
         self.bb.set("grasp", grasps[0])
         self.bb.set("stance", stance)
         self.say(f"grasp {grasps[0].summary()}", 1.0)
+
+
+def task_place(stage: Stage) -> tuple[float, ...] | None:
+    """The task's place position (map), or None."""
+    task: PickTask | None = stage.get("task")
+    place = None if task is None else task.place
+    return None if place is None else tuple(float(v) for v in place)
 
 
 class DriveBase(Stage):
@@ -194,7 +203,8 @@ class Correct(Stage):
     opening, else `unreachable` with the grasp excluded (docs/app.md)."""
 
     stage = "correct"
-    keys = {"grasp": W, "pose": R, "cloud": R, "excluded": W}
+    keys = {"grasp": W, "pose": R, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
+            "object_at": W}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -212,13 +222,20 @@ class Correct(Stage):
         pose = np.asarray(grasp.pose, float)
         note = "no view registration (no camera)"
         residual = s.drive_residual
+        # the target as the robot sees it now (the model's frame corrected with the grasp)
+        target = np.append(np.asarray(self.bb.get("target"), float), 1.0)
         if self.port.has_camera() and self.get("cloud") is not None:
             fit = yield from self._reobserve()
             if isinstance(fit, str):
                 note = fit
             else:
                 pose, note = np.linalg.inv(fit[0]) @ pose, fit[1]
-                residual = s.registered_residual
+                target = np.linalg.inv(fit[0]) @ target
+                # the fit's own 1σ along the pads' closing line at the grasp, at least the
+                # registered floor (the fit's covariance is optimistic: its residuals are
+                # correlated)
+                residual = max(s.registered_residual, along(
+                    fit[2].covariance, fit[2].centre, pose[:3, 3], pose[:3, 0]))
         logging.getLogger("behaviors").info("correct: %s", note)
         opening = s.arm_model.gripper.max_opening
         if grasp.width + 2.0 * residual > opening:
@@ -233,10 +250,15 @@ class Correct(Stage):
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
         q = geo.solve(rc.pose, arm_in_map(self), s.arm_model, grasp.joints)
-        if q is None:
+        q_pre = None if q is None else geo.solve(geo.backed_off(rc.pose, s.approach),
+                                                 arm_in_map(self), s.arm_model, q)
+        if q is None or q_pre is None:
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             raise self.fail("unreachable", "from where the base stopped the re-fitted "
-                            "grasp has no IK solution")
+                            f"grasp{'' if q is None else chr(39) + 's pre-grasp'} has no IK "
+                            "solution: re-planning without it")
         self.bb.set("grasp", replace(grasp, pose=rc.pose, joints=tuple(float(v) for v in q)))
+        self.bb.set("object_at", target[:3])
         self.say(f"{note}; grasp fitted to the arm (tilt {math.degrees(rc.tilt):.1f}°, "
                  f"turn {math.degrees(rc.reaim):.1f}°)", 1.0)
 
@@ -250,19 +272,19 @@ class Correct(Stage):
         out = yield from self._look(centre)
         if isinstance(out, str):
             return out
-        t, line, seen = out
+        t, line, seen, fit = out
         if t is not None:
-            return t, line
+            return t, line, fit
         if seen is None:
             return f"no view registration: {line}"
         self.say(f"{line}; second look where the object was seen", 0.5)
         again = yield from self._look(np.asarray(seen, float))
         if isinstance(again, str):
             return f"{line}; second look: {again}"
-        t2, line2, _ = again
+        t2, line2, _, fit2 = again
         if t2 is None:
             return f"no view registration: {line}; second look: {line2}"
-        return t2, f"second look: {line2}"
+        return t2, f"second look: {line2}", fit2
 
     def _look(self, centre: np.ndarray) -> Script:
         """Flies the re-observation views of `centre` (map), takes an image at each and
@@ -298,10 +320,13 @@ class Correct(Stage):
             return f"no view registration ({len(shots)} images)"
         table_z = (float(s.table_footprint.center[2]) if s.table_footprint is not None
                    else float(np.min(np.asarray(points)[:, 2])))
+        cov = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+        floor = np.diag([s.prior_floor ** 2, s.prior_floor ** 2, s.prior_floor_angle ** 2])
+        prior = object_prior(cov + floor, pose_of(self), np.asarray(points, float).mean(axis=0))
         job = ProcessJob(reobserve_correction, [f.image for f, _ in shots],
                          shots[0][0].intrinsics, np.stack([c for _, c in shots]), points,
                          normals, table_z, tuple(float(v) for v in centre), s.correct_roi,
-                         name="correct")
+                         prior, name="correct")
         out = yield job
         if not out.ok:
             return f"no view registration: {out.message}"
@@ -466,7 +491,7 @@ class Carry(Stage):
     to a stance beside the place position."""
 
     stage = "carry"
-    keys = {"task": R, "pose": R, "grasp": R, "target": R}
+    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R}
 
     def script(self) -> Script:
         s = self.settings
@@ -476,21 +501,55 @@ class Carry(Stage):
             if _place_joints(self, task) is not None:
                 self.say("the place is within reach from here", 1.0)
                 return
-            stance = stance_around(task.place, pose_of(self), s.standoff,
-                                   table=s.table_footprint)
+            here = pose_of(self)
+            # the stance nearest the line from the place to here from where the arm
+            # reaches the place (the 5-DOF arm's reach depends on the bearing too)
+            stance = next((st for turn in CARRY_TURNS
+                           for st in [stance_around(task.place, here, s.standoff, float(turn),
+                                                    table=s.table_footprint)]
+                           if _place_joints(self, task, st) is not None), None)
+            if stance is None:
+                raise self.fail("unreachable", "no stance around the table reaches the place")
             yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
 
 
-def _place_joints(stage: Stage, task: PickTask) -> tuple[np.ndarray, np.ndarray] | None:
-    """Joints above the place and at it (the held grasp moved to the place), from where
-    the base stands; None when either is out of reach."""
+CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=abs))
+"""rad: the turns about the place tried for the carry's stance, smallest first."""
+
+
+def _place_joints(stage: Stage, task: PickTask,
+                  base_pose: tuple[float, float, float] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Joints above the place and at it (the held grasp moved to the place, turned about
+    the vertical as the arm needs), with the base at `base_pose` (default: where it
+    stands); None when either is out of reach."""
     s = stage.settings
     grasp: PlannedGrasp = stage.bb.get("grasp")
-    at = geo.raised(geo.placed(grasp.pose, stage.bb.get("target"), task.place), 0.005)
-    arm = arm_in_map(stage)
-    q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
-    q_at = geo.solve(at, arm, s.arm_model, grasp.joints)
-    return None if q_above is None or q_at is None else (q_above, q_at)
+    arm = arm_in_map(stage, base_pose)
+    target = np.asarray(stage.get("object_at", stage.bb.get("target")), float)
+    # the object may be set down turned about the vertical through its reference (only
+    # where it stands counts): the 5-DOF arm reaches a pose only with its approach in the
+    # arm's vertical plane, which turns with the bearing of the place from the arm
+    from grasp.uncertainty import to_approach_plane
+
+    for yaw in PLACE_YAWS:
+        held = geo.turned_about(grasp.pose, target, float(yaw))
+        at = geo.raised(geo.placed(held, target, task.place), 0.005)
+        # the rest of the turn (between two tried yaws) into the arm's approach plane
+        fit = to_approach_plane(np.linalg.inv(arm) @ at, PLACE_YAW_STEP, PLACE_YAW_STEP)
+        if not bool(fit.ok):
+            continue
+        at = arm @ np.asarray(fit.poses, float)
+        q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
+        q_at = None if q_above is None else geo.solve(at, arm, s.arm_model, q_above)
+        if q_above is not None and q_at is not None:
+            return q_above, q_at
+    return None
+
+
+PLACE_YAW_STEP = math.radians(5.0)
+PLACE_YAWS = np.array(sorted(np.arange(-math.pi, math.pi, PLACE_YAW_STEP), key=abs))
+"""rad: the turns about the vertical tried for the object at the place, smallest first."""
 
 
 class Place(Stage):
@@ -498,7 +557,7 @@ class Place(Stage):
     place: the robot keeps holding it)."""
 
     stage = "place"
-    keys = {"task": R, "grasp": R, "pose": R, "target": R, "holding": W}
+    keys = {"task": R, "grasp": R, "pose": R, "target": R, "object_at": R, "holding": W}
 
     def script(self) -> Script:
         s = self.settings

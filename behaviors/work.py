@@ -127,27 +127,48 @@ class TableSpec:
     size: tuple[float, float]
 
 
+BASE_HALF_LENGTH = 0.2275
+"""m: half the base body's length (the simulated Pioneer-like base: 0.455 m)."""
+BASE_HALF_WIDTH = 0.1605
+"""m: half the base body's width between the wheels (0.381 m less the 0.03 m wheel wells
+on each side)."""
+BASE_BODY_OFFSET = -0.03
+"""m: the body's centre along base_link's x (behind the rotation centre)."""
+BASE_SWEEP = math.hypot(BASE_HALF_LENGTH - BASE_BODY_OFFSET, BASE_HALF_WIDTH)
+"""m (≈ 0.303): the disc the body's far corners sweep when the base turns in place about
+base_link."""
+DRIVE_MARGIN = 0.02
+"""m kept beyond the body: the base's believed pose drifts about 1 cm per metre driven
+(docs/base.md "Drift") and the goto controller stops within 1 cm."""
+
+
 def drive_clear(start: Sequence[float], goal: Sequence[float], table: TableSpec,
-                radius: float = 0.30, step: float = 0.01) -> bool:
-    """Whether the base driving straight from `start` to `goal` ((x, y, θ) map) keeps
-    base_link at least `radius` m (the disc its body sweeps turning in place) from the
-    table's footprint."""
+                sweep: float = BASE_SWEEP + DRIVE_MARGIN,
+                side: float = BASE_HALF_WIDTH + 2 * DRIVE_MARGIN, step: float = 0.01) -> bool:
+    """Whether the base driving from `start` to `goal` ((x, y, θ) map) as the goto
+    controller does — turn in place, drive straight, turn in place — keeps its body off
+    the table's footprint: base_link at least `sweep` m (the disc the body sweeps turning)
+    from it at both ends, and `side` m (the body's half width, with more margin for the
+    drift along the leg) along the line between. The body's front and back beyond the
+    line's ends lie inside the end discs."""
     a, b = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     n = max(2, int(np.linalg.norm(b - a) / step) + 1)
     pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
     half = np.asarray(table.size, float) / 2
     out = np.maximum(np.abs(pts - np.asarray(table.center[:2], float)) - half, 0.0)
-    return bool(np.all(np.linalg.norm(out, axis=1) >= radius))
+    gap = np.linalg.norm(out, axis=1)
+    return bool(gap[0] >= sweep and gap[-1] >= sweep and np.all(gap >= side))
 
 
 def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec | None,
-                radius: float = 0.30, margin: float = 0.08) -> list[tuple[float, float, float]]:
-    """The poses (map) the base drives to in turn, in straight lines, to reach `goal`
-    from `start` around the table: the goal alone when the line is clear
+                radius: float = BASE_SWEEP + DRIVE_MARGIN, margin: float = 0.08
+                ) -> list[tuple[float, float, float]]:
+    """The poses (map) the base drives to in turn, in straight legs, to reach `goal`
+    from `start` around the table: the goal alone when the leg is clear
     (`drive_clear`), else via the corner of the table's footprint grown by `radius` +
     `margin` that clears both legs (the goal alone when none does)."""
     goal = tuple(float(v) for v in goal)
-    if table is None or drive_clear(start, goal, table, radius):
+    if table is None or drive_clear(start, goal, table):
         return [goal]  # type: ignore[list-item]
     cx, cy = table.center[0], table.center[1]
     hx, hy = table.size[0] / 2 + radius + margin, table.size[1] / 2 + radius + margin
@@ -155,16 +176,23 @@ def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec 
     corners.sort(key=lambda c: math.dist(c, start[:2]) + math.dist(c, goal[:2]))
     for c in corners:
         via = (c[0], c[1], math.atan2(goal[1] - c[1], goal[0] - c[0]))
-        if drive_clear(start, via, table, radius) and drive_clear(via, goal, table, radius):
+        if drive_clear(start, via, table) and drive_clear(via, goal, table):
             return [via, goal]  # type: ignore[list-item]
     return [goal]  # type: ignore[list-item]
+
+
+PLACE_REACH = 0.55
+"""m: the horizontal distance from the arm's axis within which the Katana sets an object
+down on the table beside it (0.642 m stretched, less the wrist's room to hold the
+object's grasp above the top)."""
 
 
 def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                      start: tuple[float, float, float], start_covariance: np.ndarray,
                      base_from_arm: np.ndarray, target: Sequence[float],
                      model_covariance: np.ndarray, excluded: Sequence[np.ndarray], top: int,
-                     approach: float, lift: float, say: Progress
+                     approach: float, lift: float, place: Sequence[float] | None,
+                     say: Progress
                      ) -> tuple[tuple[float, float, float], list[PlannedGrasp]]:
     """Where the base stops and the grasps from there (docs/f3.md §2): an arm-free plan
     gives the grasp pool; `grasp.stance` scores every stop pose around the table (base
@@ -197,10 +225,23 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                            lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8)
     if choice.best is None:
         raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
-    # the base drives there in a straight line: the first option whose line keeps the
-    # base's disc off the table (its legs, the arm's column at its edge) — else the best
-    option = next((o for o in (choice.best, *choice.runner_ups)
-                   if drive_clear(start, o.stance.eta, table)), choice.best)
+    # the first option whose straight leg keeps the base off the table (its legs, the
+    # arm's column at its edge) and from where the arm also reaches the place (no drive
+    # with the object: every metre driven adds ≈ 1 cm of odometry error to where it is
+    # set down); else the first with a clear leg; else the best
+    options = (choice.best, *choice.runner_ups)
+
+    def reaches(o: Any) -> bool:
+        if place is None:
+            return True
+        from behaviors.geometry import se2
+
+        arm = se2(*o.stance.eta) @ np.asarray(base_from_arm, float)
+        return math.dist(arm[:2, 3], np.asarray(place, float)[:2]) <= PLACE_REACH
+
+    option = next((o for o in options if drive_clear(start, o.stance.eta, table)
+                   and reaches(o)), None) or next(
+        (o for o in options if drive_clear(start, o.stance.eta, table)), choice.best)
     eta = tuple(float(v) for v in option.stance.eta)
     say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
     spec = StanceSpec(eta, np.asarray(base_from_arm, float),
@@ -213,18 +254,135 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     return eta, grasps
 
 
+@dataclass(frozen=True, eq=False)
+class PlanarFit:
+    """A planar fit of an observed partial cloud to the model: `transform` (4×4, observed
+    → model, a turn about z and a horizontal shift), its `covariance` (3×3 in (θ rad about
+    `centre`, x m, y m), map), inlier `fitness` (share within 4 mm) and `rmse` (m)."""
+
+    transform: np.ndarray
+    covariance: np.ndarray
+    centre: np.ndarray
+    fitness: float
+    rmse: float
+
+
+PLANAR_SCHEDULE = (0.03, 0.015, 0.008, 0.005)
+"""m: the correspondence distances of the planar fit, coarse to fine (the base's error at
+the object is up to ≈ 3 cm after a drive around the table)."""
+
+
+def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np.ndarray,
+               prior: np.ndarray, centre: Sequence[float], spacing: float = 0.004,
+               noise: float = 0.001, iterations: int = 15) -> PlanarFit:
+    """The most probable planar error (θ about `centre`, x, y; map) that brings the
+    observed partial cloud (m, the map as the robot believes it) onto the model: the
+    point-to-plane residuals (the model's normals; points thinned to `spacing` m so their
+    errors are about independent, 1σ `noise` m) together with the prior the EKF gives
+    (`prior`, 3×3 in the same parameters, zero mean: the believed pose). The base neither
+    tilts nor lifts the object, so only the planar pose is fitted; a surface that pins
+    only some planar directions (one face of a box, seen from the arm's side) corrects
+    those and leaves the others at the prior, and the covariance says how well each is
+    known (docs/app.md "Correct")."""
+    from scipy.spatial import cKDTree
+
+    obs = np.asarray(observed, float)
+    cells = np.floor(obs / spacing).astype(np.int64)
+    obs = obs[np.sort(np.unique(cells, axis=0, return_index=True)[1])]
+    mp, mn = np.asarray(model_points, float), np.asarray(model_normals, float)
+    tree = cKDTree(mp)
+    c = np.asarray(centre, float)
+    info_prior = np.linalg.inv(np.asarray(prior, float))
+    x = np.zeros(3)
+
+    def moved_by(v: np.ndarray) -> np.ndarray:
+        ct, st = math.cos(v[0]), math.sin(v[0])
+        d = obs - c
+        out = obs.copy()
+        out[:, 0] = c[0] + ct * d[:, 0] - st * d[:, 1] + v[1]
+        out[:, 1] = c[1] + st * d[:, 0] + ct * d[:, 1] + v[2]
+        return out
+
+    info = info_prior
+    for distance in PLANAR_SCHEDULE:
+        for _ in range(iterations):
+            moved = moved_by(x)
+            d, j = tree.query(moved, distance_upper_bound=distance)
+            ok = np.isfinite(d)
+            if ok.sum() < 20:
+                break
+            q, n, p = mp[j[ok]], mn[j[ok]], moved[ok]
+            r = np.einsum("ij,ij->i", p - q, n)
+            rel = p - c
+            jac = np.column_stack([n[:, 1] * rel[:, 0] - n[:, 0] * rel[:, 1], n[:, 0], n[:, 1]])
+            info = jac.T @ jac / noise ** 2 + info_prior
+            step = -np.linalg.solve(info, jac.T @ r / noise ** 2 + info_prior @ x)
+            x = x + step
+            if abs(step[0]) < 1e-5 and np.abs(step[1:]).max() < 1e-5:
+                break
+    moved = moved_by(x)
+    d, j = tree.query(moved, distance_upper_bound=0.004)
+    ok = np.isfinite(d)
+    rmse = (float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved[ok] - mp[j[ok]],
+                                            mn[j[ok]]) ** 2))) if ok.any() else math.inf)
+    t = np.eye(4)
+    ct, st = math.cos(x[0]), math.sin(x[0])
+    t[:2, :2] = [[ct, -st], [st, ct]]
+    t[:2, 3] = c[:2] - t[:2, :2] @ c[:2] + x[1:]
+    return PlanarFit(t, np.linalg.inv(info), c, float(ok.mean()), rmse)
+
+
+def object_prior(base_covariance: np.ndarray, base: Sequence[float], centre: Sequence[float]
+                 ) -> np.ndarray:
+    """The base's pose covariance (3×3 in x, y, θ; map) as the error of the object seen
+    from it: (θ about `centre`, x, y) of the object's apparent shift (map)."""
+    bx, by = float(base[0]), float(base[1])
+    cx, cy = float(centre[0]), float(centre[1])
+    # the object at c seen from the base at b + (dx, dy, dθ) moves by (dx, dy) + dθ ẑ×(c − b)
+    a = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, -(cy - by)], [0.0, 1.0, cx - bx]])
+    return a @ np.asarray(base_covariance, float) @ a.T
+
+
+def along(covariance: np.ndarray, centre: Sequence[float], point: Sequence[float],
+          axis: Sequence[float]) -> float:
+    """1σ (m) of a planar error (θ about `centre`, x, y; covariance 3×3) at `point` along
+    the horizontal part of `axis` (map)."""
+    u = np.asarray(axis, float)[:2]
+    norm = float(np.linalg.norm(u))
+    if norm < 1e-9:
+        return 0.0
+    u = u / norm
+    gx, gy = float(point[0]) - float(centre[0]), float(point[1]) - float(centre[1])
+    a = np.array([u[1] * gx - u[0] * gy, u[0], u[1]])
+    return float(math.sqrt(max(float(a @ np.asarray(covariance, float) @ a), 0.0)))
+
+
+MIN_FITNESS = 0.8
+"""Share of the observed points within 4 mm of the model that a fit needs."""
+MAX_RMSE = 0.0025
+"""m: the point-to-plane RMS residual a planar fit may have (the model's own noise, ≈ 1 mm
+from the orbit, and the partial cloud's, ≈ 1 mm)."""
+
+
 def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
                          points: np.ndarray, normals: np.ndarray, table_z: float,
-                         centre: Sequence[float], radius: float, say: Progress
-                         ) -> tuple[np.ndarray | None, str, tuple[float, ...] | None]:
+                         centre: Sequence[float], radius: float, prior: np.ndarray | None,
+                         say: Progress
+                         ) -> tuple[np.ndarray | None, str, tuple[float, ...] | None,
+                                    PlanarFit | None]:
     """Wrist views taken after the drive (BGR images, camera poses in the map as the robot
     believes it now) → (T, line, seen): the fit T (4×4, observed → model) of their partial
     cloud to the model (docs/f3.md §3: perception.reobserve.partial_cloud,
     perception.register.register), a line saying it, and where the object was seen
     (PartialCloud.object_centre, map m). A grasp planned on the model is reached at
     inv(T) · G in the believed map. When `register` refuses the cloud, T is None and `seen`
-    is where a second look should aim. Failed("reobserve", reason) when the views give no
-    cloud."""
+    is where a second look should aim. When `register` refuses because the surface seen
+    pins only part of the planar pose (`ambiguous`, `not_planar`) and the EKF's `prior`
+    (3×3, θ about the model centre, x, y: `object_prior`) is given, `planar_fit` fits the
+    planar pose with that prior instead (also when `register`'s free fit slid off:
+    `low_fitness`, `high_rmse`). The fourth element is the fit (`PlanarFit`: its
+    covariance says how well the pads' line is known) or None. Failed("reobserve",
+    reason) when the views give no cloud."""
     from grasp import OrientedCloud
     from perception.cloud import Roi
     from perception.register import register
@@ -242,9 +400,29 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
     say(0.6, f"registering {len(part.cloud)} points to the model")
     reg = register(part.cloud, OrientedCloud(np.asarray(points, float),
                                              np.asarray(normals, float)))
-    if not reg.ok:
-        return None, f"registration refused ({reg.reason}): {reg.message}", seen
-    t = np.asarray(reg.transform, float)
-    yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
-    return t, (f"registered {reg.points} points: shift ({t[0, 3] * 1000:.1f}, "
-               f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°"), seen
+    if reg.ok:
+        t = np.asarray(reg.transform, float)
+        cov = np.asarray(reg.covariance, float)
+        yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
+        return t, (f"registered {reg.points} points: shift ({t[0, 3] * 1000:.1f}, "
+                   f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°"), seen, PlanarFit(
+                       t, cov, np.asarray(reg.centre, float), float(reg.fitness),
+                       float(reg.inlier_rmse))
+    refused = f"registration refused ({reg.reason}): {reg.message}"
+    if prior is None or reg.reason == "too_few_points":  # a few points slide anywhere
+        return None, refused, seen, None
+    # the surface seen pins only part of the planar pose, or the free fit slid, tilted or
+    # lifted it (a one-sided view of a face): fit the planar pose alone from the believed
+    # pose, the directions the surface does not pin held by the EKF's prior
+    fit = planar_fit(part.cloud.points, np.asarray(points, float), np.asarray(normals, float),
+                     prior, np.asarray(part.cloud.points, float).mean(axis=0))
+    if fit.fitness < MIN_FITNESS or fit.rmse > MAX_RMSE:
+        return None, (f"{refused}; planar fit with the EKF's prior: {fit.fitness:.0%} within "
+                      f"4 mm, RMSE {fit.rmse * 1000:.2f} mm: refused"), seen, None
+    t = fit.transform
+    sig = np.sqrt(np.clip(np.diag(fit.covariance), 0.0, None))
+    return t, (f"planar fit with the EKF's prior ({reg.reason} alone): shift "
+               f"({t[0, 3] * 1000:.1f}, {t[1, 3] * 1000:.1f}) mm, turn "
+               f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.2f}°, 1σ "
+               f"{math.degrees(sig[0]):.2f}°, {sig[1] * 1000:.1f} × {sig[2] * 1000:.1f} mm"
+               ), seen, fit

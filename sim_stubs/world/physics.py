@@ -125,6 +125,7 @@ class World:
         self._q = np.array([0.0, math.pi / 2, -math.pi / 2 - 0.6, -0.6, 0.0])
         self._base = np.array(config.base_start, dtype=float)
         self._grip_target = config.hand.max_opening / 2
+        self._grasping = False  # both pads have held the object and one is still near it
         self._write_robot(self._q, self._base, np.zeros(5), np.zeros(3))
         self._set_grip(self._grip_target)
         mujoco.mj_forward(m, self.data)
@@ -308,7 +309,14 @@ class World:
         candidate = (robot1 & env2) | (robot2 & env1)
         if not candidate.any():
             return []
-        held = all(self.pad_contact())
+        # a grasp lasts from both pads holding the object until neither pad is near it:
+        # the object turning or shifting in the closed hand (a pad's contact normal tilting
+        # past 45°, one pad losing touch for a step) is still held, not a collision
+        if all(self.pad_contact()):
+            self._grasping = True
+        elif self._grasping and all(g is None for g in self.pad_gaps()):
+            self._grasping = False
+        held = self._grasping
         closing = self.data.site_xmat[self._tool].reshape(3, 3)[:, 0]
         out = []
         force = np.zeros(6)
