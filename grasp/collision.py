@@ -69,11 +69,32 @@ def hand_collides(
     t = hand.finger_thickness
     solid_t = np.ascontiguousarray(solid.T)
     step = max(1, chunk_elements // max(1, len(solid)))
+    # Each pose's boxes lie within a sphere about a point on its approach axis: poses go in
+    # chunks of neighbours (sorted along the solid's longest extent), and a chunk meets
+    # only the voxels in the box around its spheres, so the cost follows the voxels near
+    # the hand, not poses × voxels.
+    z_lo = min(b.lo[0, 2] for b in (closed, opened_box, palm)) - m
+    z_hi = max(b.hi[0, 2] for b in (closed, opened_box, palm)) + m
+    x_hi = np.maximum.reduce([closed.hi[:, 0] + m, face + t + m, palm.hi[:, 0] + m])
+    radius = np.sqrt(x_hi**2 + y_lim**2 + (0.5 * (z_hi - z_lo)) ** 2) + 1e-6
+    centre = poses[:, :3, 3] + 0.5 * (z_lo + z_hi) * poses[:, :3, 2]
+    local_only = len(solid) > 4 * step  # smaller: every chunk's box holds most voxels
+    order = (np.argsort(centre[:, int(np.argmax(np.ptp(solid, axis=0)))], kind="stable")
+             if local_only else np.arange(len(poses)))
     for lo in range(0, len(poses), step):
-        sl = slice(lo, lo + step)
+        sl = order[lo:lo + step]
+        near_t = solid_t
+        if local_only:
+            low = (centre[sl] - radius[sl, None]).min(axis=0)
+            high = (centre[sl] + radius[sl, None]).max(axis=0)
+            inside_box = np.all((solid >= low) & (solid <= high), axis=1)
+            if not inside_box.any():
+                continue
+            if inside_box.mean() < 0.8:
+                near_t = np.ascontiguousarray(solid_t[:, inside_box])
         rot, origin = poses[sl, :3, :3], poses[sl, :3, 3]
         offset = np.einsum("ck,ckj->cj", origin, rot)[:, :, None]  # origin in hand axes
-        local = np.matmul(rot.transpose(0, 2, 1), solid_t)  # C×3×S, BLAS: ~5× einsum's speed
+        local = np.matmul(rot.transpose(0, 2, 1), near_t)  # C×3×S, BLAS: ~5× einsum's speed
         local -= offset
         local = local.astype(np.float32)
         ax, z = np.abs(local[:, 0]), local[:, 2]

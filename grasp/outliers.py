@@ -33,7 +33,14 @@ def drop_far_clusters(cloud: OrientedCloud, cell: float = CELL
     if float((hi - lo).max()) <= FAR:
         return cloud, None  # every cluster lies within FAR of every other: nothing is far
     keys = np.floor(cloud.points / cell).astype(np.int64)
-    cells, of_point = np.unique(keys, axis=0, return_inverse=True)
+    base = keys.min(axis=0)
+    extent = keys.max(axis=0) - base + 1
+    if np.prod(extent.astype(float)) < 2.0**62:  # one integer per cell: a 1-D sort
+        flat, of_point = np.unique(np.ravel_multi_index((keys - base).T, extent),
+                                   return_inverse=True)
+        cells = np.stack(np.unravel_index(flat, extent), axis=1) + base
+    else:
+        cells, of_point = np.unique(keys, axis=0, return_inverse=True)
     of_point = of_point.reshape(-1)
     if len(cells) == 1:
         return cloud, None
