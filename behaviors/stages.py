@@ -204,7 +204,7 @@ class Correct(Stage):
 
     stage = "correct"
     keys = {"grasp": W, "pose": R, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
-            "object_at": W}
+            "object_at": W, "map_fix": W}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -224,6 +224,7 @@ class Correct(Stage):
         residual = s.drive_residual
         # the target as the robot sees it now (the model's frame corrected with the grasp)
         target = np.append(np.asarray(self.bb.get("target"), float), 1.0)
+        fix = np.eye(4)  # the fit: the map as believed now → the model's map
         if self.port.has_camera() and self.get("cloud") is not None:
             fit = yield from self._reobserve()
             if isinstance(fit, str):
@@ -231,6 +232,7 @@ class Correct(Stage):
             else:
                 pose, note = np.linalg.inv(fit[0]) @ pose, fit[1]
                 target = np.linalg.inv(fit[0]) @ target
+                fix = np.asarray(fit[0], float)
                 # the fit's own 1σ along the pads' closing line at the grasp, at least the
                 # registered floor (the fit's covariance is optimistic: its residuals are
                 # correlated)
@@ -252,13 +254,16 @@ class Correct(Stage):
         q = geo.solve(rc.pose, arm_in_map(self), s.arm_model, grasp.joints)
         q_pre = None if q is None else geo.solve(geo.backed_off(rc.pose, s.approach),
                                                  arm_in_map(self), s.arm_model, q)
-        if q is None or q_pre is None:
+        q_up = None if q is None else geo.solve(geo.raised(rc.pose, 0.03), arm_in_map(self),
+                                                s.arm_model, q)
+        if q is None or q_pre is None or q_up is None:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             raise self.fail("unreachable", "from where the base stopped the re-fitted "
-                            f"grasp{'' if q is None else chr(39) + 's pre-grasp'} has no IK "
-                            "solution: re-planning without it")
+                            "grasp, its pre-grasp or its lift has no IK solution: "
+                            "re-planning without it")
         self.bb.set("grasp", replace(grasp, pose=rc.pose, joints=tuple(float(v) for v in q)))
         self.bb.set("object_at", target[:3])
+        self.bb.set("map_fix", fix)
         self.say(f"{note}; grasp fitted to the arm (tilt {math.degrees(rc.tilt):.1f}°, "
                  f"turn {math.degrees(rc.reaim):.1f}°)", 1.0)
 
@@ -473,8 +478,11 @@ class Lift(Stage):
     def script(self) -> Script:
         s = self.settings
         grasp: PlannedGrasp = self.bb.get("grasp")
-        q = geo.solve(geo.raised(grasp.pose, s.lift), arm_in_map(self), s.arm_model,
-                      grasp.joints)
+        # the planned lift height, or less when the corrected grasp leaves the arm less
+        # room above it (the carry only needs the object clear of the table)
+        q = next((q for h in (s.lift, 0.07, 0.05, 0.03) if h <= s.lift
+                  for q in [geo.solve(geo.raised(grasp.pose, h), arm_in_map(self),
+                                      s.arm_model, grasp.joints)] if q is not None), None)
         if q is None:
             raise self.fail("unreachable", "the lift pose is out of reach")
         yield from move(self, q, "lift")
@@ -491,7 +499,7 @@ class Carry(Stage):
     to a stance beside the place position."""
 
     stage = "carry"
-    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R}
+    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R, "map_fix": R}
 
     def script(self) -> Script:
         s = self.settings
@@ -505,12 +513,21 @@ class Carry(Stage):
             # the stance nearest the line from the place to here from where the arm
             # reaches the place (the 5-DOF arm's reach depends on the bearing too)
             stance = next((st for turn in CARRY_TURNS
-                           for st in [stance_around(task.place, here, s.standoff, float(turn),
+                           for st in [stance_around(_place_at(self, task), here, s.standoff,
+                                                    float(turn),
                                                     table=s.table_footprint)]
                            if _place_joints(self, task, st) is not None), None)
             if stance is None:
                 raise self.fail("unreachable", "no stance around the table reaches the place")
             yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
+
+
+def _place_at(stage: Stage, task: PickTask) -> np.ndarray:
+    """The task's place (map) in the map as the robot believes it since the Correct
+    stage's fit (`map_fix`: its base pose error then), so the object is set down where
+    the task says, not where the drifted odometry would put it."""
+    fix = np.asarray(stage.get("map_fix", np.eye(4)), float)
+    return (np.linalg.inv(fix) @ np.append(np.asarray(task.place, float), 1.0))[:3]
 
 
 CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=abs))
@@ -534,7 +551,7 @@ def _place_joints(stage: Stage, task: PickTask,
 
     for yaw in PLACE_YAWS:
         held = geo.turned_about(grasp.pose, target, float(yaw))
-        at = geo.raised(geo.placed(held, target, task.place), 0.005)
+        at = geo.raised(geo.placed(held, target, _place_at(stage, task)), 0.005)
         # the rest of the turn (between two tried yaws) into the arm's approach plane
         fit = to_approach_plane(np.linalg.inv(arm) @ at, PLACE_YAW_STEP, PLACE_YAW_STEP)
         if not bool(fit.ok):
@@ -557,7 +574,8 @@ class Place(Stage):
     place: the robot keeps holding it)."""
 
     stage = "place"
-    keys = {"task": R, "grasp": R, "pose": R, "target": R, "object_at": R, "holding": W}
+    keys = {"task": R, "grasp": R, "pose": R, "target": R, "object_at": R, "map_fix": R,
+            "holding": W}
 
     def script(self) -> Script:
         s = self.settings

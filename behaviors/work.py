@@ -274,16 +274,19 @@ the object is up to ≈ 3 cm after a drive around the table)."""
 
 def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np.ndarray,
                prior: np.ndarray, centre: Sequence[float], spacing: float = 0.004,
-               noise: float = 0.001, iterations: int = 15) -> PlanarFit:
+               noise: float = 0.001, iterations: int = 15, outlier: float = 0.005
+               ) -> PlanarFit:
     """The most probable planar error (θ about `centre`, x, y; map) that brings the
     observed partial cloud (m, the map as the robot believes it) onto the model: the
     point-to-plane residuals (the model's normals; points thinned to `spacing` m so their
-    errors are about independent, 1σ `noise` m) together with the prior the EKF gives
-    (`prior`, 3×3 in the same parameters, zero mean: the believed pose). The base neither
-    tilts nor lifts the object, so only the planar pose is fitted; a surface that pins
-    only some planar directions (one face of a box, seen from the arm's side) corrects
-    those and leaves the others at the prior, and the covariance says how well each is
-    known (docs/app.md "Correct")."""
+    errors are about independent, 1σ `noise` m, truncated at `outlier` m) together with
+    the prior the EKF gives (`prior`, 3×3 in the same parameters, zero mean: the believed
+    pose). The base neither tilts nor lifts the object, so only the planar pose is
+    fitted; a surface that pins only some planar directions (one face of a box, seen
+    from the arm's side) corrects those and leaves the others at the prior, and the
+    covariance says how well each is known (docs/app.md "Correct"). Gauss-Newton from 25
+    starts over ±2σ of the prior's shift, coarse to fine correspondences; the start with
+    the least posterior cost wins."""
     from scipy.spatial import cKDTree
 
     obs = np.asarray(observed, float)
@@ -293,7 +296,6 @@ def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np
     tree = cKDTree(mp)
     c = np.asarray(centre, float)
     info_prior = np.linalg.inv(np.asarray(prior, float))
-    x = np.zeros(3)
 
     def moved_by(v: np.ndarray) -> np.ndarray:
         ct, st = math.cos(v[0]), math.sin(v[0])
@@ -303,23 +305,37 @@ def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np
         out[:, 1] = c[1] + st * d[:, 0] + ct * d[:, 1] + v[2]
         return out
 
-    info = info_prior
-    for distance in PLANAR_SCHEDULE:
-        for _ in range(iterations):
-            moved = moved_by(x)
-            d, j = tree.query(moved, distance_upper_bound=distance)
-            ok = np.isfinite(d)
-            if ok.sum() < 20:
-                break
-            q, n, p = mp[j[ok]], mn[j[ok]], moved[ok]
-            r = np.einsum("ij,ij->i", p - q, n)
-            rel = p - c
-            jac = np.column_stack([n[:, 1] * rel[:, 0] - n[:, 0] * rel[:, 1], n[:, 0], n[:, 1]])
-            info = jac.T @ jac / noise ** 2 + info_prior
-            step = -np.linalg.solve(info, jac.T @ r / noise ** 2 + info_prior @ x)
-            x = x + step
-            if abs(step[0]) < 1e-5 and np.abs(step[1:]).max() < 1e-5:
-                break
+    def refine(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        info = info_prior
+        for distance in PLANAR_SCHEDULE:
+            for _ in range(iterations):
+                moved = moved_by(x)
+                d, j = tree.query(moved, distance_upper_bound=distance)
+                ok = np.isfinite(d)
+                if ok.sum() < 20:
+                    break
+                q, n, p = mp[j[ok]], mn[j[ok]], moved[ok]
+                r = np.einsum("ij,ij->i", p - q, n)
+                rel = p - c
+                jac = np.column_stack([n[:, 1] * rel[:, 0] - n[:, 0] * rel[:, 1], n[:, 0],
+                                       n[:, 1]])
+                info = jac.T @ jac / noise ** 2 + info_prior
+                step = -np.linalg.solve(info, jac.T @ r / noise ** 2 + info_prior @ x)
+                x = x + step
+                if abs(step[0]) < 1e-5 and np.abs(step[1:]).max() < 1e-5:
+                    break
+        moved = moved_by(x)
+        d, j = tree.query(moved, distance_upper_bound=outlier)
+        ok = np.isfinite(d)
+        r = np.einsum("ij,ij->i", moved[ok] - mp[j[ok]], mn[j[ok]])
+        cost = (float(np.sum(np.minimum(r ** 2, outlier ** 2))) + (~ok).sum() * outlier ** 2
+                ) / noise ** 2 + float(x @ info_prior @ x)
+        return x, info, cost
+
+    sig = np.sqrt(np.clip(np.diag(np.asarray(prior, float)), 0.0, None))
+    fits = [refine(np.array([0.0, i * sig[1], k * sig[2]]))
+            for i in (-2, -1, 0, 1, 2) for k in (-2, -1, 0, 1, 2)]
+    x, info, _ = min(fits, key=lambda f: f[2])
     moved = moved_by(x)
     d, j = tree.query(moved, distance_upper_bound=0.004)
     ok = np.isfinite(d)

@@ -1,0 +1,111 @@
+"""The Correct stage's geometry, pure (docs/app.md "Correct", "Drives"): the planar fit
+of a one-sided partial cloud with the EKF's prior, the error along the pads' line, the
+base body's clearance from its size, and the place turned about the vertical."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from behaviors.geometry import se2, turned_about
+from behaviors.work import (
+    BASE_SWEEP,
+    TableSpec,
+    along,
+    drive_clear,
+    object_prior,
+    planar_fit,
+)
+
+
+def _box(centre, size=(0.03, 0.12, 0.06), spacing=0.002, faces="all"):
+    """Oriented points on a box's top and sides (map, m), `faces` "all" or "front"
+    (the top and the −x face only: what the arm sees from its side)."""
+    cx, cy, z0 = centre
+    sx, sy, sz = (s / 2 for s in size)
+    pts, nrm = [], []
+    u = np.arange(-1.0, 1.0 + 1e-9, spacing / max(sx, sy, sz))
+
+    def face(fn, n):
+        for a in u:
+            for b in u:
+                p = fn(a, b)
+                if p is not None:
+                    pts.append(p)
+                    nrm.append(n)
+
+    face(lambda a, b: (cx + a * sx, cy + b * sy, z0 + 2 * sz), (0, 0, 1))
+    face(lambda a, b: (cx - sx, cy + a * sy, z0 + sz + b * sz), (-1, 0, 0))
+    if faces == "all":
+        face(lambda a, b: (cx + sx, cy + a * sy, z0 + sz + b * sz), (1, 0, 0))
+        face(lambda a, b: (cx + a * sx, cy - sy, z0 + sz + b * sz), (0, -1, 0))
+        face(lambda a, b: (cx + a * sx, cy + sy, z0 + sz + b * sz), (0, 1, 0))
+    p, n = np.unique(np.round(np.array(pts), 6), axis=0, return_index=True)
+    return p, np.array(nrm, float)[n]
+
+
+def _moved(points, t):
+    return points @ t[:3, :3].T + t[:3, 3]
+
+
+CENTRE = (0.9, -0.1, 0.40)
+BASE = (0.35, -0.1, 0.0)
+PRIOR = object_prior(np.diag([0.015 ** 2, 0.015 ** 2, 0.035 ** 2]), BASE, CENTRE)
+
+
+def test_a_fully_seen_box_gives_the_whole_planar_error():
+    model, normals = _box(CENTRE)
+    error = se2(0.012, -0.02, math.radians(1.5))  # the believed map → the model's map
+    seen = _moved(model, np.linalg.inv(error))
+    fit = planar_fit(seen, model, normals, PRIOR, seen.mean(axis=0))
+    c = np.append(np.asarray(CENTRE), 1.0)
+    assert np.linalg.norm((fit.transform @ np.linalg.inv(error) @ c)[:3] - c[:3]) < 0.001
+    assert fit.fitness > 0.95 and fit.rmse < 0.0005
+
+
+def test_a_one_sided_view_corrects_what_it_pins_and_keeps_the_prior_elsewhere():
+    model, normals = _box(CENTRE)
+    front, _ = _box(CENTRE, faces="front")  # the top and the face towards the arm
+    error = se2(0.015, 0.02, 0.0)
+    fit = planar_fit(_moved(front, np.linalg.inv(error)), model, normals, PRIOR,
+                     front.mean(axis=0))
+    # x (across the face seen) is pinned by the data …
+    assert abs(fit.transform[0, 3] - 0.015) < 0.001
+    assert along(fit.covariance, fit.centre, CENTRE, (1, 0, 0)) < 0.001
+    # … y (along the face) is the top's edges' business: pinned by its ends, not better
+    # known than the data allow — the covariance must not claim what the fit missed
+    miss = abs(fit.transform[1, 3] - 0.02)
+    assert miss < 0.001 or miss < 3 * along(fit.covariance, fit.centre, CENTRE, (0, 1, 0))
+
+
+def test_the_object_prior_grows_with_the_lever_of_the_heading_error():
+    near = object_prior(np.diag([1e-10, 1e-10, 0.01 ** 2]), (0.6, 0.0, 0.0), (0.9, 0.0, 0.4))
+    far = object_prior(np.diag([1e-10, 1e-10, 0.01 ** 2]), (0.3, 0.0, 0.0), (0.9, 0.0, 0.4))
+    # a heading error moves the object sideways (y) by θ · distance
+    assert math.sqrt(near[2, 2]) == pytest.approx(0.003, rel=0.05)
+    assert math.sqrt(far[2, 2]) == pytest.approx(0.006, rel=0.05)
+    assert math.sqrt(far[1, 1]) < 1e-4  # not along the line of sight
+
+
+def test_the_drive_clearance_is_the_base_body_turning():
+    assert BASE_SWEEP == pytest.approx(math.hypot(0.2275 + 0.03, 0.1605), abs=1e-9)
+    table = TableSpec((1.0, 0.0, 0.40), (0.6, 0.8))
+    # a stop pose 0.33 m off the table's edge (grasp.stance's disc and clearance): clear
+    assert drive_clear((0.0, 0.0, 0.0), (0.37, 0.0, 0.0), table)
+    # ending 0.30 m off the edge: the turning body's corner would meet a leg
+    assert not drive_clear((0.0, 0.0, 0.0), (0.40, 0.0, 0.0), table)
+    # passing the table's side 0.25 m off it is clear (the body's half width + margin) …
+    assert drive_clear((0.3, -0.65, 0.0), (1.7, -0.65, 0.0), table)
+    # … 0.18 m off it is not
+    assert not drive_clear((0.3, -0.58, 0.0), (1.7, -0.58, 0.0), table)
+
+
+def test_a_pose_turned_about_the_object_keeps_its_distance_and_turns_its_approach():
+    pose = np.eye(4)
+    pose[:3, 3] = (0.9, -0.15, 0.45)
+    pose[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # approach along +x
+    out = turned_about(pose, (0.9, -0.1, 0.43), math.pi / 2)
+    np.testing.assert_allclose(out[:3, 3], (0.95, -0.1, 0.45), atol=1e-12)
+    np.testing.assert_allclose(out[:3, 2], (0.0, 1.0, 0.0), atol=1e-12)
