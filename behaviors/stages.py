@@ -480,12 +480,16 @@ class Lift(Stage):
         grasp: PlannedGrasp = self.bb.get("grasp")
         # the planned lift height, or less when the corrected grasp leaves the arm less
         # room above it (the carry only needs the object clear of the table)
-        q = next((q for h in (s.lift, 0.07, 0.05, 0.03) if h <= s.lift
-                  for q in [geo.solve(geo.raised(grasp.pose, h), arm_in_map(self),
-                                      s.arm_model, grasp.joints)] if q is not None), None)
-        if q is None:
+        arm = arm_in_map(self)
+        height = next((h for h in (s.lift, 0.07, 0.05, 0.03) if h <= s.lift
+                       and geo.solve(geo.raised(grasp.pose, h), arm, s.arm_model,
+                                     grasp.joints) is not None), None)
+        if height is None:
             raise self.fail("unreachable", "the lift pose is out of reach")
-        yield from move(self, q, "lift")
+        # straight up in short moves: one joint move runs every motor at its own speed and
+        # swings the hand (and the pads under the object) through the table's top
+        yield from move_along(self, np.asarray(grasp.pose, float),
+                              geo.raised(grasp.pose, height), arm, grasp.joints, "lift")
         fraction = yield from _holding(self)
         if fraction <= s.empty_fraction:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
@@ -536,10 +540,10 @@ CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=ab
 
 def _place_joints(stage: Stage, task: PickTask,
                   base_pose: tuple[float, float, float] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Joints above the place and at it (the held grasp moved to the place, turned about
-    the vertical as the arm needs), with the base at `base_pose` (default: where it
-    stands); None when either is out of reach."""
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Joints above the place and at it, and the tool pose at it (map: the held grasp
+    moved to the place, turned about the vertical as the arm needs), with the base at
+    `base_pose` (default: where it stands); None when either is out of reach."""
     s = stage.settings
     grasp: PlannedGrasp = stage.bb.get("grasp")
     arm = arm_in_map(stage, base_pose)
@@ -560,7 +564,7 @@ def _place_joints(stage: Stage, task: PickTask,
         q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
         q_at = None if q_above is None else geo.solve(at, arm, s.arm_model, q_above)
         if q_above is not None and q_at is not None:
-            return q_above, q_at
+            return q_above, q_at, at
     return None
 
 
@@ -586,13 +590,16 @@ class Place(Stage):
         joints = _place_joints(self, task)
         if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
-        q_above, q_at = joints
+        q_above, q_at, at = joints
         yield from move(self, q_above, "above the place")
-        yield from move(self, q_at, "place")
+        # straight down in short moves (one joint move swings the object through the top)
+        yield from move_along(self, geo.raised(at, s.lift), at, arm_in_map(self), q_above,
+                              "place")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "place_failed", "release")
         self.bb.set("holding", False)
-        yield from move(self, q_above, "retreat")
+        yield from move_along(self, at, geo.backed_off(at, s.approach), arm_in_map(self),
+                              q_at, "retreat")
 
 
 class GoHome(Stage):
