@@ -181,6 +181,8 @@ def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec 
     return [goal]  # type: ignore[list-item]
 
 
+STANCE_TRIES = 4
+"""Stop poses (best first) planned at before the plan gives up with no_grasp."""
 PLACE_REACH = 0.55
 """m: the horizontal distance from the arm's axis within which the Katana sets an object
 down on the table beside it (0.642 m stretched, less the wrist's room to hold the
@@ -239,19 +241,27 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
         arm = se2(*o.stance.eta) @ np.asarray(base_from_arm, float)
         return math.dist(arm[:2, 3], np.asarray(place, float)[:2]) <= PLACE_REACH
 
-    option = next((o for o in options if drive_clear(start, o.stance.eta, table)
-                   and reaches(o)), None) or next(
-        (o for o in options if drive_clear(start, o.stance.eta, table)), choice.best)
-    eta = tuple(float(v) for v in option.stance.eta)
-    say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
-    spec = StanceSpec(eta, np.asarray(base_from_arm, float),
-                      option.stance.base_covariance, np.asarray(model_covariance, float))
+    clear = [o for o in options if drive_clear(start, o.stance.eta, table)]
+    ranked = [o for o in clear if reaches(o)] + [o for o in clear if not reaches(o)]
+    ranked += [o for o in options if all(o is not r for r in ranked)]
     from behaviors.geometry import se2
 
-    grasps = plan_grasps(points, normals, float(table.center[2]),
-                         se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
-                         approach, lift, spec, say)
-    return eta, grasps
+    failed: Failed | None = None
+    for option in ranked[:STANCE_TRIES]:  # the next when no grasp with its pre-grasp and
+        eta = tuple(float(v) for v in option.stance.eta)  # lift is reachable from one
+        say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
+        spec = StanceSpec(eta, np.asarray(base_from_arm, float),
+                          option.stance.base_covariance, np.asarray(model_covariance, float))
+        try:
+            grasps = plan_grasps(points, normals, float(table.center[2]),
+                                 se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
+                                 approach, lift, spec, say)
+        except Failed as exc:
+            failed = exc
+            continue
+        return eta, grasps  # type: ignore[return-value]
+    assert failed is not None
+    raise failed
 
 
 @dataclass(frozen=True, eq=False)
