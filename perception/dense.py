@@ -25,9 +25,9 @@ pair order whatever the threads do. See docs/perception.md.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -43,6 +43,8 @@ rendered objects both are well under 1 mm median error, SGBM covers 98–100 % o
 surface where the paper's patches cover 85–98 % (they stop short of edges and rims)."""
 
 Progress = Callable[[str], None]
+Images = Sequence[NDArray[np.uint8]] | Mapping[int, NDArray[np.uint8]]
+"""The images by view index (RGB uint8 H×W×3)."""
 Focus = tuple[NDArray[np.float64], float]
 """Where the object is: a ball (centre (3,) m, radius m) in the world frame."""
 
@@ -202,9 +204,59 @@ def _ncc_by_label(x: NDArray[np.float32], y: NDArray[np.float32], label: NDArray
     return ncc
 
 
-def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: int, other: int,
-                options: DenseOptions, focus: Focus | None = None) -> DensePoints | None:
-    """Rectified StereoSGBM for one pair; points of the ``ref`` image with gradient normals.
+def _refocused(p2: NDArray[np.float64], focal: float, rect_points: NDArray[np.float64],
+               size: tuple[int, int]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Rectified projections (P1, P2) and the disparity-to-depth matrix Q at the images'
+    own `focal` length (px), centred on `rect_points` (rectified frame of the first view).
+
+    Why: OpenCV's rectification with alpha = 0 zooms into the region both rectified
+    images cover; for two views turned far apart about their optical axes (the wrist's
+    roll differs between the orbit's views) that region is small and the zoom tens of
+    times, which leaves the object outside the matched window."""
+    tx = float(p2[0, 3] / p2[0, 0])  # baseline along rectified x, in units of the focal
+    centre = np.median(rect_points[:, :2] / rect_points[:, 2:3], axis=0)
+    cx, cy = size[0] / 2 - focal * centre[0], size[1] / 2 - focal * centre[1]
+    p1 = np.array([[focal, 0.0, cx, 0.0], [0.0, focal, cy, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    p2 = p1.copy()
+    p2[0, 3] = focal * tx
+    q = np.array([[1.0, 0.0, 0.0, -cx], [0.0, 1.0, 0.0, -cy], [0.0, 0.0, 0.0, focal],
+                  [0.0, 0.0, -1.0 / tx, 0.0]])
+    return p1, p2, q
+
+
+_QUARTER = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+"""turned_from_camera: the camera of an image turned a quarter clockwise (OpenCV axes)."""
+
+
+def _quarter_turned(model: SparseModel, images: Images, ref: int,
+                    other: int, options: DenseOptions, focus: Focus | None
+                    ) -> DensePoints | None:
+    """:func:`sgbm_points` of the pair in both images turned a quarter clockwise (pixel
+    (u, v) → (H−1−v, u); the camera turned with them): a vertical baseline becomes
+    horizontal. Points and normals are in the world frame either way; the depth map of
+    ``ref`` is turned back."""
+    k = model.intrinsics
+    turned_k = type(k)(k.height, k.width, k.fy, k.fx, k.height - 1 - k.cy, k.cx)
+    poses = model.poses.copy()
+    poses[:, :3, :3] = model.poses[:, :3, :3] @ _QUARTER.T
+    turned_model = replace(model, intrinsics=turned_k, poses=poses)
+    turned_images = {i: np.ascontiguousarray(cv2.rotate(images[i], cv2.ROTATE_90_CLOCKWISE))
+                     for i in (ref, other)}
+    part = sgbm_points(turned_model, turned_images, ref, other, options, focus, turned=True)
+    if part is None:
+        return None
+    depths = {v: np.ascontiguousarray(cv2.rotate(d, cv2.ROTATE_90_COUNTERCLOCKWISE))
+              for v, d in part.depths.items()}
+    return DensePoints(part.points, part.normals, part.view, depths)
+
+
+def sgbm_points(model: SparseModel, images: Images, ref: int, other: int,
+                options: DenseOptions, focus: Focus | None = None, turned: bool = False,
+                swapped: bool = False) -> DensePoints | None:
+    """Rectified StereoSGBM for one pair; points of the ``ref`` image with gradient normals
+    (of ``other`` when the partner lies left of it after rectification). A vertical
+    baseline is matched in images turned a quarter (:func:`_quarter_turned`).
 
     ``focus`` (centre (3,), radius, m): only the part of the rectified pair where the
     sparse points inside that ball project is matched, over their disparity range."""
@@ -216,9 +268,12 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
                                                 b_from_a[:3, 3].reshape(3, 1).copy(), alpha=0,
                                                 flags=cv2.CALIB_ZERO_DISPARITY)
     if abs(p2[0, 3]) < 1e-12 or abs(p2[1, 3]) > 1e-6 * abs(p2[0, 3]) + 1e-9:
-        return None  # vertical rectification: skip, another pair covers it
+        # a vertical baseline (views above one another, as a wrist moved in elevation
+        # takes them): the same pair in images turned a quarter, where it is horizontal
+        return None if turned else _quarter_turned(model, images, ref, other, options, focus)
     if p2[0, 3] > 0:  # the partner is on the left after rectification: swap the roles
-        return sgbm_points(model, images, other, ref, options, focus) if ref < other else None
+        return None if swapped else sgbm_points(model, images, other, ref, options, focus,
+                                                turned, swapped=True)
     common = np.intersect1d(model.observations[ref][0], model.observations[other][0])
     if focus is not None:
         near = np.linalg.norm(model.points[common] - focus[0], axis=1) <= focus[1]
@@ -229,6 +284,8 @@ def sgbm_points(model: SparseModel, images: Sequence[NDArray[np.uint8]], ref: in
         + invert_pose(model.poses[ref])[:3, 3]
     rect_a = cam_a @ r1.T
     rect_b = cam_a @ b_from_a[:3, :3].T @ r2.T + (r2 @ b_from_a[:3, 3])
+    if not 0.8 <= p1[0, 0] / k[0, 0] <= 1.25:
+        p1, p2, q = _refocused(p2, float(k[0, 0]), rect_a, size)
     x_a = p1[0, 0] * rect_a[:, 0] / rect_a[:, 2] + p1[0, 2]
     y_a = p1[1, 1] * rect_a[:, 1] / rect_a[:, 2] + p1[1, 2]
     expected = x_a - (p2[0, 0] * rect_b[:, 0] / rect_b[:, 2] + p2[0, 2])
@@ -320,6 +377,8 @@ def densify(model: SparseModel, images: Sequence[NDArray[np.uint8]],
     empty arrays when nothing could be reconstructed."""
     one = patch_points if options.method == "patches" else sgbm_points
     pairs = view_pairs(model, options.neighbours, options.min_baseline_angle)
+    if options.method == "sgbm":  # a rectified pair gives the points of one of its views
+        pairs = list({frozenset(p): p for p in reversed(pairs)}.values())[::-1]
     parts = []
     with ThreadPoolExecutor(max(1, options.workers)) as pool:
         extra = (focus,) if options.method == "sgbm" else ()
