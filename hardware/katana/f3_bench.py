@@ -49,7 +49,7 @@ plus the largest base error benchmarked (5 cm / 5° moves it by up to ≈ 8 cm).
 FK_NOISE = (0.0005, math.radians(0.1))
 """Each wrist view's own arm error in the stereo path (1σ m, rad): the views' poses differ
 from the truth by the base's common error and by this."""
-SOURCES = ("stereo", "depth")
+SOURCES = ("views", "stereo", "depth")
 
 
 def table_top():
@@ -115,6 +115,53 @@ def wrist_views(
     return look_at(eye, target)
 
 
+REACH_AZIMUTH = math.radians(30.0)
+"""rad: from one stance the 5-DOF Katana's wrist camera sees the object only within about
+±30° of the object's bearing from the arm (docs/f3.md §7)."""
+REACH_ELEVATION = (math.radians(25.0), math.radians(50.0))
+"""rad: the elevations of the reachable views (the Correct stage takes those nearest 40°
+within 10°)."""
+REACH_DISTANCE = (0.16, 0.28)
+"""m: camera to the aimed point (the Correct stage's 0.22 ± 0.06 m)."""
+REACH_OFF_AXIS = math.radians(20.0)
+"""rad: how far the aimed point may lie off a reachable view's optical axis."""
+PATTERNS = ("reachable", "wide")
+
+
+def reachable_views(
+    stance: Stance,
+    target: F,
+    count: int,
+    rng: np.random.Generator,
+    azimuth: float = REACH_AZIMUTH,
+    elevation: tuple[float, float] = REACH_ELEVATION,
+    distance: tuple[float, float] = REACH_DISTANCE,
+    off_axis: float = REACH_OFF_AXIS,
+) -> F:
+    """``count`` camera poses (world_from_camera, OpenCV axes, map) the arm really takes
+    from ``stance`` (the estimate): azimuths evenly over ±``azimuth`` rad about the bearing
+    from ``target`` to the arm, each jittered by a quarter of their spacing, elevations and
+    distances uniform in their ranges, and every optical axis turned off ``target`` by up
+    to ``off_axis`` rad (uniform over the cone), so the target is not at the image centre."""
+    from perception.geometry import look_at, rotation_about
+
+    arm = stance.map_from_arm[:3, 3]
+    toward = math.atan2(arm[1] - target[1], arm[0] - target[0])
+    az = toward + np.linspace(-azimuth, azimuth, count)
+    az += rng.uniform(-0.25, 0.25, count) * (2 * azimuth / max(count - 1, 1))
+    el = rng.uniform(*elevation, count)
+    dist = rng.uniform(*distance, count)
+    eye = target + dist[:, None] * np.column_stack(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    poses = look_at(eye, target)
+    for pose in poses:
+        tilt = off_axis * math.sqrt(rng.uniform(0.0, 1.0))
+        about = rng.uniform(-math.pi, math.pi)
+        axis = pose[:3, 0] * math.cos(about) + pose[:3, 1] * math.sin(about)
+        pose[:3, :3] = rotation_about(axis, tilt) @ pose[:3, :3]
+    return poses
+
+
 def observe_stereo(
     scene,
     cams_est: F,
@@ -142,6 +189,19 @@ def observe_stereo(
                              Roi(tuple(float(v) for v in roi_centre), ROI_RADIUS), TABLE_HEIGHT)
     except ReobserveError as exc:
         return exc
+
+
+def render_views(scene, cams_est: F, eta_true: F, eta_est: F, fk_noise: tuple[float, float],
+                 rng: np.random.Generator) -> list[NDArray[np.uint8]]:
+    """RGB views from the poses planned at ``eta_est`` while the base truly stands at
+    ``eta_true``, each view also off by its own arm error (``fk_noise``: 1σ m, rad)."""
+    from perception.geometry import perturb_poses
+
+    moved = planar_pose(*eta_true) @ np.linalg.inv(planar_pose(*eta_est))
+    lower = np.eye(4)
+    lower[2, 3] = -TABLE_HEIGHT
+    true_cams = perturb_poses(cams_est, fk_noise[0], fk_noise[1], rng)
+    return [scene.render(lower @ moved @ cam) for cam in true_cams]
 
 
 def observe(
@@ -193,6 +253,7 @@ class Trial:
     seconds_register: float
     seconds_recheck: float
     seconds_observe: float = 0.0
+    looks: int = 1
 
 
 def correction_trial(
@@ -209,8 +270,12 @@ def correction_trial(
     spread: float = math.radians(100.0),
     view_error: tuple[float, float] = FK_NOISE,
     reaim: bool = False,
+    pattern: str = "wide",
+    view_rng: np.random.Generator | None = None,
 ) -> Trial:
-    """One drive: the base stops at nominal ⊕ error while believing it is at nominal."""
+    """One drive: the base stops at nominal ⊕ error while believing it is at nominal.
+    ``pattern`` "wide": :func:`wrist_views` over ``spread``; "reachable":
+    :func:`reachable_views` drawn with ``view_rng``."""
     from grasp.recheck import recheck_grasp
     from hardware.base.ekf import BasePoseEKF
     from hardware.katana.reach import KatanaReach
@@ -220,10 +285,35 @@ def correction_trial(
     eta_true = eta_est + error
     mount = nominal.base_from_arm
     centre = model.points.mean(axis=0)
-    cams = wrist_views(nominal, centre, views, spread=spread)
+    pick = rng if view_rng is None else view_rng
+
+    def aim(target: F) -> F:
+        if pattern == "reachable":
+            return reachable_views(nominal, target, views, pick)
+        return wrist_views(nominal, target, views, spread=spread)
+
+    cams = aim(centre)
     before = hand_error(grasp, eta_est, eta_true, mount)
     t_obs = time.perf_counter()
-    if source == "stereo":
+    if source == "views":
+        from perception.view_register import register_views
+
+        t0 = time.perf_counter()
+        images = render_views(scene, cams, eta_true, eta_est, view_error, rng)
+        reg = register_views(images, scene.intrinsics, cams, model, TABLE_HEIGHT)
+        observe_s, looks = 0.0, 1
+        if not reg.ok and reaim:  # a second look, aimed where the best fit put the object,
+            # registered together with the first (12 views)
+            seen_at = (np.linalg.inv(reg.transform) @ np.append(centre, 1.0))[:3]
+            observe_s = reg.seconds
+            again = aim(seen_at)
+            images += render_views(scene, again, eta_true, eta_est, view_error, rng)
+            cams = np.concatenate([cams, again])
+            looks = 2
+            t0 = time.perf_counter()
+            reg = register_views(images, scene.intrinsics, cams, model, TABLE_HEIGHT)
+        t1 = time.perf_counter()
+    elif source == "stereo":
         seen = observe_stereo(scene, cams, eta_true, eta_est, centre, view_error, rng)
         if isinstance(seen, Exception):
             return Trial(*_err(error), *before, math.nan, math.nan, f"cloud:{seen.reason}",
@@ -232,8 +322,7 @@ def correction_trial(
         if reaim:
             first = register(cloud, model)
             if not first.ok:  # a second look, aimed where the object was seen
-                again = observe_stereo(scene, wrist_views(nominal, seen.object_centre, views,
-                                                          spread=spread),
+                again = observe_stereo(scene, aim(seen.object_centre),
                                        eta_true, eta_est, seen.object_centre, view_error, rng)
                 observe_s += first.seconds
                 if not isinstance(again, Exception):
@@ -242,12 +331,14 @@ def correction_trial(
     else:
         cloud = observe(scene, cams, eta_true, eta_est, centre, depth_noise, rng)
         observe_s = 0.0
-    t0 = time.perf_counter()
-    reg = register(cloud, model)
-    t1 = time.perf_counter()
+    if source != "views":
+        t0 = time.perf_counter()
+        reg = register(cloud, model)
+        t1 = time.perf_counter()
+    looks = looks if source == "views" else 1
     if not reg.ok:
         return Trial(*_err(error), *before, math.nan, math.nan, reg.reason, True, t1 - t0, 0.0,
-                     observe_s)
+                     observe_s, looks)
     m = ekf_measurement(reg, eta_est, MODEL_COVARIANCE)
     ekf = BasePoseEKF(*fuse_base_pose(eta_est, PRIOR_COVARIANCE, m))
     corrected = Stance(ekf.mean, mount, ekf.covariance, MODEL_COVARIANCE)
@@ -255,7 +346,8 @@ def correction_trial(
                           planned_f3)
     t2 = time.perf_counter()
     after = hand_error(grasp, ekf.mean, eta_true, mount)
-    return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1, observe_s)
+    return Trial(*_err(error), *before, *after, None, check.replan, t1 - t0, t2 - t1, observe_s,
+                 looks)
 
 
 def _err(error: F) -> tuple[float, float]:
@@ -282,6 +374,7 @@ def bench_correct(
     spread: float = math.radians(100.0),
     view_error: tuple[float, float] = FK_NOISE,
     reaim: bool = False,
+    pattern: str = "reachable",
 ) -> list[dict]:
     """Rows of the re-correction table per base error (see the module docstring). The
     stereo source renders 640 × 480 textured views (the wrist camera), the depth source
@@ -303,8 +396,11 @@ def bench_correct(
     grasp = planned.grasps[0]
     rng = np.random.default_rng(seed)  # the base errors: the same for both sources
     noise = np.random.default_rng(seed + 1)  # depth noise, arm errors of the views
+    view_rng = np.random.default_rng(seed + 2)  # the reachable views' own scatter
+    if pattern not in PATTERNS:
+        raise ValueError(f"unknown view pattern '{pattern}' (one of {', '.join(PATTERNS)})")
     rows = []
-    stereo = source == "stereo"
+    stereo = source in ("stereo", "views")
     config = SceneConfig(mesh, textured=stereo, texture_size=2048, seed=seed)
     camera = CameraIntrinsics.default(640, 480) if stereo else CameraIntrinsics.default(320, 240)
     with Scene(config, camera) as scene:
@@ -329,6 +425,8 @@ def bench_correct(
                         spread,
                         view_error,
                         reaim,
+                        pattern,
+                        view_rng,
                     )
                 )
             rows.append(_summary(level, out))
@@ -355,6 +453,8 @@ def _summary(level: float, out: list[Trial]) -> dict:
         "after_max_mm": max((t.after_m * 1000 for t in used), default=math.nan),
         "after_deg": med([math.degrees(t.after_rad) for t in used]),
         "within_5mm_2deg": len(good) / len(out),
+        "within_first_look": sum(t.looks == 1 for t in good) / len(out),
+        "second_looks": sum(t.looks == 2 for t in out),
         "feasible_without_replan": sum(not t.replan for t in used) / len(out),
         "observe_s": med([t.seconds_observe for t in out]),
         "register_s": med([t.seconds_register for t in out]),
@@ -437,9 +537,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--levels", default=(0.01, 0.03, 0.05), type=float_list(3, "--levels"),
                         help="correct: three base errors (m; as many degrees × 100 of yaw)")
     parser.add_argument("--object", default="box")
-    parser.add_argument("--source", choices=SOURCES, default="stereo",
-                        help="correct: the partial cloud from the RGB views (stereo, as on "
-                             "the robot) or from rendered depth (the comparison)")
+    parser.add_argument("--source", choices=SOURCES, default="views",
+                        help="correct: the model registered to the RGB views themselves "
+                             "(views, perception.view_register), the partial cloud from "
+                             "them (stereo, perception.reobserve) or from rendered depth "
+                             "(the comparison)")
     parser.add_argument("--view-error", default=FK_NOISE, type=float_list(2, "--view-error"),
                         help="correct, stereo: each view's own arm-pose error, 1σ POSITION_M,"
                              "ANGLE_RAD (default 0.0005,0.001745)")
@@ -447,7 +549,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="correct, stereo: when the fit is refused, look once more with "
                              "the views aimed where the object was seen")
     parser.add_argument("--spread", type=float, default=100.0,
-                        help="correct: the wrist views' azimuth spread (degrees)")
+                        help="correct, --pattern wide: the wrist views' azimuth spread "
+                             "(degrees)")
+    parser.add_argument("--pattern", choices=PATTERNS, default="reachable",
+                        help="correct: the views the arm takes from one stance (±30° azimuth, "
+                             "25–50° elevation, 0.16–0.28 m, aimed point up to 20° off the "
+                             "optical axis) or the wide pattern over --spread at 40°, 0.22 m")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--start-sigma", default=(0.01, math.radians(1.0)),
                         type=float_list(2, "--start-sigma"),
@@ -455,7 +562,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "(default 0.01,0.01745)")
     args = parser.parse_args(argv)
     if args.views is None:
-        args.views = 6 if args.source == "stereo" else 4
+        args.views = 4 if args.source == "depth" else 6
     if (not 2 <= args.views <= 6 or args.trials < 1 or min(args.start_sigma) < 0
             or min(args.view_error) < 0):
         print("error: --views must be 2–6, --trials ≥ 1, --start-sigma and --view-error ≥ 0",
@@ -481,7 +588,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rows = bench_correct(args.levels, args.trials, args.views, args.object, seed=args.seed,
                              source=args.source, spread=math.radians(args.spread),
-                             view_error=tuple(args.view_error), reaim=args.reaim)
+                             view_error=tuple(args.view_error), reaim=args.reaim,
+                             pattern=args.pattern)
     except (RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
