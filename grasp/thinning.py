@@ -44,7 +44,7 @@ def thin_shell(
     cell_b -= cell_b.min()
     span = int(max(cell_a.max(), cell_b.max())) + 1
     cell = (direction * span + cell_a) * span + cell_b  # one key: direction, then the cell
-    order = np.lexsort((along, cell))
+    order = _cell_then_along(cell, along)
     key, al = cell[order], along[order]
     new_cell = np.ones(len(order), dtype=bool)
     new_cell[1:] = key[1:] != key[:-1]
@@ -69,3 +69,15 @@ def thin_shell(
     support = max(2.0, 0.25 * typical) if typical >= 4 else 1.0  # sparse clouds: keep all
     keep = (length > 1e-6 * counts) & (counts >= support)
     return mean_pos[keep], normal_sum[keep] / length[keep, None]
+
+
+def _cell_then_along(cell: NDArray[np.int64], along: NDArray[np.float64]) -> NDArray[np.int64]:
+    """``np.lexsort((along, cell))``: by cell, then along, ties in input order; as one sort
+    of integer keys (cell, rank of along, index), a few times faster than two stable
+    sorts."""
+    n = len(cell)
+    _, rank = np.unique(along, return_inverse=True)
+    levels = int(rank.max()) + 1 if n else 1
+    if n == 0 or float(cell.max() + 1) * levels * n >= 2.0**62:
+        return np.lexsort((along, cell))
+    return np.argsort((cell * levels + rank.reshape(-1)) * n + np.arange(n))
