@@ -14,6 +14,8 @@ import math
 import numpy as np
 from py_trees.common import Access, Status
 
+from hardware.katana.model import Gripper
+
 from . import geometry as geo
 from .motions import arm_in_map, arrived, drive, move, move_along, pose_of
 from .pending import Outcome, ProcessJob
@@ -240,9 +242,11 @@ class Correct(Stage):
                     fit[2].covariance, fit[2].centre, pose[:3, 3], pose[:3, 0]))
         logging.getLogger("behaviors").info("correct: %s", note)
         opening = s.arm_model.gripper.max_opening
-        if grasp.width + 2.0 * residual > opening:
+        width = grasp_span(np.asarray(grasp.pose, float), self.get("cloud"),
+                           s.arm_model.gripper, grasp.width)
+        if width + 2.0 * residual > opening:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
-            raise self.fail("unreachable", f"{note}; the grasp ({grasp.width * 1000:.0f} mm) "
+            raise self.fail("unreachable", f"{note}; the grasp ({width * 1000:.0f} mm) "
                             f"with ±{residual * 1000:.0f} mm of residual error does not fit "
                             f"the {opening * 1000:.0f} mm opening: re-planning")
         here = pose_of(self)
@@ -336,6 +340,24 @@ class Correct(Stage):
         if not out.ok:
             return f"no view registration: {out.message}"
         return out.value
+
+
+def grasp_span(pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray] | None,
+               hand: Gripper, planned: float) -> float:
+    """The model's extent (m) along the grasp's closing axis between the pads (the points
+    within the pads' footprint, grasp frame |y| ≤ pad_width / 2, |z| ≤ pad_length / 2),
+    at most the planned width: the planner's width is counted in voxels (7 mm), up to
+    one voxel more than the object between the pads."""
+    if cloud is None or len(cloud[0]) == 0:
+        return planned
+    local = (np.asarray(cloud[0], float) - pose[:3, 3]) @ pose[:3, :3]
+    half_w, half_l = hand.pad_width / 2, hand.pad_length / 2
+    inside = (np.abs(local[:, 1]) <= half_w) & (np.abs(local[:, 2]) <= half_l) & \
+        (np.abs(local[:, 0]) <= planned / 2 + 0.01)
+    if inside.sum() < 10:
+        return planned
+    x = local[inside, 0]
+    return float(min(planned, np.percentile(x, 99.5) - np.percentile(x, 0.5)))
 
 
 def _wrist_pattern(views: list, centre: np.ndarray, arm: np.ndarray, count: int,

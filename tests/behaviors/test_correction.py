@@ -109,3 +109,16 @@ def test_a_pose_turned_about_the_object_keeps_its_distance_and_turns_its_approac
     out = turned_about(pose, (0.9, -0.1, 0.43), math.pi / 2)
     np.testing.assert_allclose(out[:3, 3], (0.95, -0.1, 0.45), atol=1e-12)
     np.testing.assert_allclose(out[:3, 2], (0.0, 1.0, 0.0), atol=1e-12)
+
+
+def test_the_width_checked_is_the_model_between_the_pads_not_the_voxel_count():
+    from behaviors.stages import grasp_span
+    from hardware.katana.model import default_model
+
+    model, normals = _box(CENTRE)  # 30 mm along x
+    pose = np.eye(4)
+    pose[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # closing along x, approach along −y
+    pose[:3, 3] = (CENTRE[0], CENTRE[1] - 0.03, CENTRE[2] + 0.03)
+    gripper = default_model().gripper
+    assert grasp_span(pose, (model, normals), gripper, 0.037) == pytest.approx(0.030, abs=0.001)
+    assert grasp_span(pose, None, gripper, 0.037) == 0.037  # no model: the planned width
