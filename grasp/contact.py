@@ -372,23 +372,51 @@ def settled_at_once(pairs: PairTable, x: Array, cos: Array, sin: Array, config: 
 def evaluate_grid(pairs: PairTable, normals: Array, x: Array, cos: Array, sin: Array,
                   config: PlannerConfig) -> ContactResult:
     """:func:`evaluate_contacts` for every rotation (R×1 ``cos``/``sin``) of every group,
-    pads centred, with the same results; the groups that :func:`settled_at_once` rejects
-    at every rotation are not evaluated further."""
+    pads centred, with the same results, on fewer rows.
+
+    The candidates that :func:`settled_at_once` rejects keep that rejection (a group it
+    rejects at every rotation is not evaluated at all). For the others no extreme row is
+    in the footprint, so those rows go. And a row inside the pad's inscribed circle is in
+    every footprint: on finger 2's side the farthest such row bounds d2 from below, so a
+    row more than δ nearer never is finger 2's stop or contact; on finger 1's side the
+    nearest bounds d1 from above, so a row more than δ beyond it never counts. Those rows
+    go too; what is left gives the same d1, d2, contacts and normal sums.
+    """
     code = settled_at_once(pairs, x, cos, sin, config)
     open_groups = np.flatnonzero((code == Reject.NONE).any(axis=0))
-    if open_groups.size == code.shape[1]:
-        return evaluate_contacts(pairs, normals, x, cos, sin, config)
+    if open_groups.size == 0:
+        shape = code.shape
+        return ContactResult(np.full(shape, np.inf), np.full(shape, np.nan),
+                             np.zeros(shape, dtype=np.int64), code, None, np.full(shape, np.nan))
+    table = pairs if open_groups.size == code.shape[1] else pairs_of(pairs, open_groups)
+    delta, group, d = config.contact_threshold, table.group, table.d
+    half = 0.5 * min(config.hand.pad_width, config.hand.pad_length)
+    inner = table.a * table.a + table.b * table.b <= half * half
+    far = d > delta
+    groups = len(table.group_start)
+    farthest_inner = np.full(groups, -np.inf)
+    np.maximum.at(farthest_inner, group[inner & far], d[inner & far])
+    nearest_inner = np.full(groups, np.inf)
+    np.minimum.at(nearest_inner, group[inner & ~far], d[inner & ~far])
+    too_wide = config.hand.max_opening + width_tolerance(config) + _EPS
+    behind_limit = (-finger1_tolerance(x, config) - _EPS)[open_groups][group]
+    keep = np.where(far, (d >= farthest_inner[group] - delta) & (d <= too_wide),
+                    (d <= nearest_inner[group] + delta) & (d >= behind_limit))
+    rows = np.flatnonzero(keep)
+    kept = PairTable(np.searchsorted(group[rows], np.arange(groups)), group[rows],
+                     table.voxel[rows], table.a[rows], table.b[rows], d[rows])
+    res = evaluate_contacts(kept, normals, x[open_groups], cos, sin, config)
     f1 = np.full(code.shape, np.inf)
     width = np.full(code.shape, np.nan)
     near = np.full(code.shape, np.nan)
     contacts = np.zeros(code.shape, dtype=np.int64)
     reject = code.copy()
-    if open_groups.size:
-        res = evaluate_contacts(pairs_of(pairs, open_groups), normals, x[open_groups], cos,
-                                sin, config)
-        f1[:, open_groups], width[:, open_groups] = res.f1, res.width
-        near[:, open_groups], reject[:, open_groups] = res.near, res.reject
-        contacts[:, open_groups] = res.contacts
+    settled = code[:, open_groups] != Reject.NONE
+    f1[:, open_groups] = np.where(settled, np.inf, res.f1)
+    width[:, open_groups] = np.where(settled, np.nan, res.width)
+    near[:, open_groups] = np.where(settled, np.nan, res.near)
+    contacts[:, open_groups] = np.where(settled, 0, res.contacts)
+    reject[:, open_groups] = np.where(settled, code[:, open_groups], res.reject)
     return ContactResult(f1, width, contacts, reject, None, near)
 
 
