@@ -5,9 +5,12 @@
 - ``correct``: the re-correction after the drive on rendered wrist views (sim_stubs.scene)
   with known base errors of 1, 3 and 5 cm (and as many degrees): hand error before/after,
   how many planned grasps stay feasible without re-planning, refusals, seconds per step.
-  ``--source stereo`` (default): the partial cloud from the RGB views through
-  :func:`perception.reobserve.partial_cloud`, as on the robot; ``--source depth``: from
-  the rendered depth (the comparison).
+  ``--source views`` (default): the model registered to the RGB views themselves
+  (:func:`perception.view_register.register_views`); ``--source stereo``: the partial
+  cloud from the RGB views through :func:`perception.reobserve.partial_cloud` registered
+  by :func:`perception.register.register`; ``--source depth``: from the rendered depth
+  (the comparison). ``--pattern reachable`` (default): views the arm takes from one
+  stance (:func:`reachable_views`); ``--pattern wide``: the earlier 100° pattern.
 
 The simulated set-up (docs/f3.md §5): the map's z = 0 is the floor, the table top is at
 ``TABLE_HEIGHT``; the scene's world is the map lowered by it. Everything is composed here
