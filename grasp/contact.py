@@ -393,11 +393,9 @@ def evaluate_grid(pairs: PairTable, normals: Array, x: Array, cos: Array, sin: A
     half = 0.5 * min(config.hand.pad_width, config.hand.pad_length)
     inner = table.a * table.a + table.b * table.b <= half * half
     far = d > delta
-    groups = len(table.group_start)
-    farthest_inner = np.full(groups, -np.inf)
-    np.maximum.at(farthest_inner, group[inner & far], d[inner & far])
-    nearest_inner = np.full(groups, np.inf)
-    np.minimum.at(nearest_inner, group[inner & ~far], d[inner & ~far])
+    groups = len(table.group_start)  # every group has rows (P1's own, at least)
+    farthest_inner = np.maximum.reduceat(np.where(inner & far, d, -np.inf), table.group_start)
+    nearest_inner = np.minimum.reduceat(np.where(inner & ~far, d, np.inf), table.group_start)
     too_wide = config.hand.max_opening + width_tolerance(config) + _EPS
     behind_limit = (-finger1_tolerance(x, config) - _EPS)[open_groups][group]
     keep = np.where(far, (d >= farthest_inner[group] - delta) & (d <= too_wide),
