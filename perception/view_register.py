@@ -446,11 +446,13 @@ class _Problem:
             out[s:s + len(d)] = (val * ok).reshape(nv, len(d), -1).sum(axis=(0, 2))
         return out / len(self.cp)
 
-    def support(self, deltas: Array, vis: NDArray[np.bool_]) -> Array:
-        """Per planar pose (M, 3): the mean of ``self.off`` (the off-table map, set by
-        :func:`register_views`) at the fine points the views see (``vis``, V × N): near 1
-        where the model stands on what stands off the table, near 0 on bare table."""
-        off, level = self.off, self.off_level
+    def support(self, deltas: Array, vis: NDArray[np.bool_], factor: int) -> Array:
+        """Per planar pose (M, 3): the mean of the off-table map of pyramid level
+        ``factor`` (``self.off``, set by :func:`register_views`) at the fine points the
+        views see (``vis``, V × N): near 1 where the model stands on what stands off the
+        table, near 0 on bare table."""
+        off = self.off[factor]
+        level = self.levels[factor]
         nv, h, w = off.shape
         pts, _ = self.moved(deltas, self.fp)
         u, v, _ = self.project(pts.reshape(-1, 3), level)
@@ -493,7 +495,7 @@ def _refine(problem: _Problem, start: Array, opt: ViewRegistrationOptions,
         total, pairs, seen, _ = problem.scores(delta[None], problem.fp, problem.fn, level,
                                                spacing, vis)
         ncc, points = float(total[0] / max(pairs[0], 1.0)), int(seen[0])
-        value = ncc + opt.support_weight * float(problem.support(delta[None], vis)[0])
+        value = ncc + opt.support_weight * float(problem.support(delta[None], vis, f)[0])
         step = spacing
         while step >= spacing / 8.0:
             scale = np.array([step / radius, step, step])
@@ -501,7 +503,7 @@ def _refine(problem: _Problem, start: Array, opt: ViewRegistrationOptions,
             total, pairs, seen, _ = problem.scores(trials, problem.fp, problem.fn, level,
                                                    spacing, vis)
             mean = total / np.maximum(pairs, 1.0)
-            values = mean + opt.support_weight * problem.support(trials, vis)
+            values = mean + opt.support_weight * problem.support(trials, vis, f)
             k = int(np.argmax(values))
             if values[k] > value + 1e-6:
                 delta, ncc, value, points = trials[k], float(mean[k]), float(values[k]), int(
@@ -509,7 +511,8 @@ def _refine(problem: _Problem, start: Array, opt: ViewRegistrationOptions,
             else:
                 step /= 2.0
     vis = problem.fixed_visibility(delta, problem.levels[opt.levels[-1]])
-    return _Fit(delta, ncc, points, float(problem.support(delta[None], vis)[0]), value)
+    return _Fit(delta, ncc, points,
+                float(problem.support(delta[None], vis, opt.levels[-1])[0]), value)
 
 
 def _peaks(grid: Array, costs: Array, count: int, opt: ViewRegistrationOptions) -> Array:
@@ -590,8 +593,10 @@ def register_views(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3) + d0
     coarse = problem.levels[opt.levels[0]]
     off = off_table(coarse, stack, float(table_z))
-    problem.off = np.stack([cv2.GaussianBlur(o, (0, 0), 1.0) for o in off])
-    problem.off_level = coarse
+    problem.off = {opt.levels[0]: np.stack([cv2.GaussianBlur(o, (0, 0), 1.0) for o in off])}
+    for f in opt.levels[1:]:  # sharper outlines for the finer levels' support term
+        problem.off[f] = np.stack([cv2.GaussianBlur(o, (0, 0), 1.0) for o in off_table(
+            problem.levels[f], stack, float(table_z), window=9)])
     off = np.stack([cv2.GaussianBlur(o, (0, 0), opt.silhouette_blur) for o in off])
     costs = -problem.silhouette_scores(grid, off, coarse)
     t_coarse = time.perf_counter() - t0
