@@ -31,7 +31,8 @@ class Orbit(Stage):
     base, where the arm stands."""
 
     stage = "orbit"
-    keys = {"target": R, "pose": R, "orbit_round": W, "orbit_stances": W, "images": W}
+    keys = {"target": R, "pose": R, "pose_cov": R, "orbit_round": W, "orbit_stances": W,
+            "orbit_cov": W, "images": W}
 
     def _stances(self, target: np.ndarray) -> Script:
         """The stances of this task's orbit (computed in the first round, kept on the
@@ -111,4 +112,8 @@ class Orbit(Stage):
                             f"{len(stances)} stance(s) (at least {s.min_views} needed)")
         yield from move(self, s.home, "fold after the orbit")
         self.bb.set("images", images)
+        # the model inherits the base's error at the views: PlanGrasp counts what comes after
+        cov = self.get("pose_cov")
+        self.bb.set("orbit_cov", None if cov is None or not self.port.has_base() else
+                    np.asarray(cov, float).reshape(3, 3).tolist())
         self.say(f"{len(images)} images", 1.0)

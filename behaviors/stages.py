@@ -99,8 +99,21 @@ class PlanGrasp(Stage):
     Grasps in `excluded` (failed before) are left out."""
 
     stage = "plan"
-    keys = {"cloud": R, "pose": R, "pose_cov": R, "target": R, "excluded": R, "grasp": W,
-            "stance": W, "task": R}
+    keys = {"cloud": R, "pose": R, "pose_cov": R, "orbit_cov": R, "target": R, "excluded": R,
+            "grasp": W, "stance": W, "task": R}
+
+    def _relative_cov(self) -> np.ndarray:
+        """The base's pose covariance relative to the model (map, x y θ): the model was
+        built from views the base took with the error it had then, so only what the
+        estimate lost since the orbit (`orbit_cov`) separates the base from the model
+        (the model's own error is F3's Σo). Without an orbit (a model supplied with the
+        task, in map): the whole covariance."""
+        p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+        p_orbit = self.get("orbit_cov")
+        if p_orbit is None:
+            return p_now
+        w, v = np.linalg.eigh(p_now - np.asarray(p_orbit, float).reshape(3, 3))
+        return (v * np.maximum(w, 0.0)) @ v.T
 
     def script(self) -> Script:
         s = self.settings
@@ -111,7 +124,7 @@ class PlanGrasp(Stage):
         if self.port.has_base() and s.table_footprint is not None:
             from hardware.katana.kinematics import mount_pose
 
-            p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+            p_now = self._relative_cov()
             job = ProcessJob(plan_with_stance, points, normals, s.table_footprint, here,
                              p_now, s.base_from_plate @ mount_pose(s.arm_model),
                              tuple(self.bb.get("target")), np.eye(3) * s.model_sigma ** 2,
@@ -129,7 +142,7 @@ class PlanGrasp(Stage):
             from hardware.base.ekf import predict_covariance
             from hardware.katana.kinematics import mount_pose
 
-            p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+            p_now = self._relative_cov()
             spec = StanceSpec(stance, s.base_from_plate @ mount_pose(s.arm_model),
                               predict_covariance(p_now, here, stance),
                               np.eye(3) * s.model_sigma ** 2)
