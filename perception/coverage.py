@@ -5,9 +5,12 @@ are drawn on a grid of small image cells; the object's outline in that view is t
 hull of the model's projected points together with their feet on the table (the object
 stands on it, so its body reaches down to the table: a model that lost its lower part
 still has the full outline). Coverage is the filled share of the outline, the median over
-the views. Holes left by too little texture show as empty cells inside the outline; a
-concave outline (a mug's handle, the table under an overhang) counts as empty, so the
-estimate errs low. See docs/perception.md.
+the views. Optionally only *reliable* points fill cells (a point whose neighbourhood of
+fused points is thin along its normal: stereo that agrees with itself), so that a noisy
+cloud that blankets the object without lying on its surface does not read as covered.
+Holes left by too little texture show as empty cells inside the outline; a concave outline
+(a mug's handle, the table under an overhang) counts as empty, so the estimate errs low.
+See docs/perception.md.
 
 Conventions: world frame, poses world_from_camera with OpenCV axes (m), OpenCV pixels.
 """
@@ -35,9 +38,12 @@ def _cells(points: NDArray[np.float64], pose: NDArray[np.float64], k: NDArray[np
 def view_coverage(points: NDArray[np.float64], normals: NDArray[np.float64],
                   pose: NDArray[np.float64], k: NDArray[np.float64], width: int, height: int,
                   cell: int = 3, close: bool = False,
-                  feet: NDArray[np.float64] | None = None) -> float | None:
+                  feet: NDArray[np.float64] | None = None,
+                  reliable: NDArray[np.bool_] | None = None) -> float | None:
     """Filled share (0…1) of the object's outline in one view (``feet``: extra points of
-    the outline only); None when the object is not in it (fewer than 3 projected points)."""
+    the outline only; ``reliable``: which points may fill a cell, all when None; every
+    point widens the outline); None when the object is not in it (fewer than 3 projected
+    points)."""
     w, h = -(-width // cell), -(-height // cell)
     grid, front = _cells(points, pose, k, cell)
     outline_cells, outline_front = grid, front
@@ -54,6 +60,8 @@ def view_coverage(points: NDArray[np.float64], normals: NDArray[np.float64],
     cv2.fillConvexPoly(outline, hull, 1)
     facing = np.einsum("ij,ij->i", normals, pose[:3, 3] - points) > 0
     ok = inside & facing
+    if reliable is not None:
+        ok &= reliable
     filled = np.zeros((h, w), np.uint8)
     filled[grid[ok, 1], grid[ok, 0]] = 1
     if close:
@@ -65,16 +73,19 @@ def view_coverage(points: NDArray[np.float64], normals: NDArray[np.float64],
 def coverage(points: NDArray[np.float64], normals: NDArray[np.float64],
              poses: NDArray[np.float64], k: NDArray[np.float64], width: int, height: int,
              views: int = 12, cell: int = 3, close: bool = False,
-             table: tuple[float, float, float, float] | None = None) -> float:
+             table: tuple[float, float, float, float] | None = None,
+             reliable: NDArray[np.bool_] | None = None) -> float:
     """Median of :func:`view_coverage` over ``views`` of ``poses`` spread along the orbit
     (0 when the object is in none of them). ``table``: the support plane (a, b, c, d,
-    unit normal up), whose feet of the points widen the outline (see the module)."""
+    unit normal up), whose feet of the points widen the outline (see the module).
+    ``reliable``: the points that may fill a cell (e.g. those on a thin local surface,
+    :func:`perception.fusion.surface_thickness`); all when None."""
     pick = np.unique(np.linspace(0, len(poses) - 1, min(views, len(poses))).round().astype(int))
     feet = None
     if table is not None and len(points):
         n = np.asarray(table[:3], dtype=np.float64)
         feet = points - np.outer(points @ n + table[3], n)
-    shares = [view_coverage(points, normals, poses[i], k, width, height, cell, close, feet)
-              for i in pick]
+    shares = [view_coverage(points, normals, poses[i], k, width, height, cell, close, feet,
+                            reliable) for i in pick]
     shares = [s for s in shares if s is not None]
     return float(np.median(shares)) if shares else 0.0

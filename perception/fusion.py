@@ -11,7 +11,10 @@ Two steps, each beyond the seed paper:
    the point, the point floats in space j looked through (a *violation*: stereo's
    fattened foreground at silhouettes, the chamfer SGBM's window smears into the corner
    where a face meets the table). A point needs ``min_support`` supporting views and more
-   supports than violations.
+   supports than violations. Only a view that the point's stereo normal faces within
+   ``facing_angle`` may violate it (at grazing incidence a depth map is unreliable: it
+   changes by millimetres from cell to cell, and at a limb its stereo often saw the table
+   behind), except within ``strict_height`` of the known table, where every view may.
 2. **Normals from the fused surface.** The points are averaged on a fine voxel grid
    (:func:`fuse`, which keeps the stereo normals and the mean viewing ray of each voxel).
    Once the object is cut out, each model point's normal is the direction of least spread
@@ -43,7 +46,11 @@ class FusionOptions:
     each view's points are checked against), ``tolerance`` (m, depth agreement),
     ``min_support`` (supporting views a point needs), ``voxel`` (m, averaging grid),
     ``normals`` (one of :data:`NORMAL_METHODS`), ``radius`` (m, neighbourhood of the plane
-    fit), ``neighbours`` (most neighbours used), ``edge_angle`` (rad, see the module)."""
+    fit), ``neighbours`` (most neighbours used), ``edge_angle`` (rad, see the module),
+    ``slack`` (violations a point may have beyond its supports), ``facing_angle`` (rad,
+    largest angle between a point's normal and the ray to a view that may violate it; π:
+    every view) and ``strict_height`` (m above the known table within which every view
+    may; 0: nowhere)."""
 
     consistency: bool = True
     check_views: int = 6
@@ -55,6 +62,8 @@ class FusionOptions:
     neighbours: int = 60
     edge_angle: float = np.radians(40.0)
     slack: int = 0
+    facing_angle: float = np.radians(60.0)
+    strict_height: float = 0.006
 
     def __post_init__(self) -> None:
         if self.normals not in NORMAL_METHODS:
@@ -74,14 +83,25 @@ class FusedPoints:
 
 
 def consistent(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.float64],
-               width: int, height: int, options: FusionOptions) -> NDArray[np.bool_]:
-    """Which dense points agree with the other views' depth maps (see the module)."""
+               width: int, height: int, options: FusionOptions,
+               table: tuple[float, float, float, float] | None = None) -> NDArray[np.bool_]:
+    """Which dense points agree with the other views' depth maps (see the module).
+
+    ``table``: the support plane (a, b, c, d, unit normal up, world frame), if known;
+    within ``options.strict_height`` of it every view may veto a point, whatever the
+    point's normal (the corner where a face meets the table)."""
     n = len(dense.points)
     views = np.array(sorted(dense.depths), dtype=np.int64)
     if len(views) < 2:
         return np.ones(n, bool)
     support = np.zeros(n, np.int32)
     violate = np.zeros(n, np.int32)
+    graze_exempt = np.ones(n, bool)
+    if table is not None and options.strict_height > 0:
+        plane = np.asarray(table, dtype=np.float64)
+        plane = plane / np.linalg.norm(plane[:3])
+        graze_exempt = dense.points @ plane[:3] + plane[3] > options.strict_height
+    min_facing = np.cos(options.facing_angle)
     axes = poses[views, :3, 2]
     near = np.argsort(-(axes @ axes.T), axis=1)[:, 1:options.check_views + 1]
     order = np.argsort(dense.view, kind="stable")
@@ -92,6 +112,8 @@ def consistent(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.flo
         if len(mine) == 0:
             continue
         pts = dense.points[mine]
+        nrm = dense.normals[mine]
+        exempt = graze_exempt[mine]
         for b in near[a]:
             other = int(views[b])
             depth = dense.depths[other]
@@ -107,8 +129,13 @@ def consistent(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.flo
             seen = np.full(len(pts), np.inf, np.float32)
             seen[ok] = depth[v[ok], u[ok]]
             measured = np.isfinite(seen)
+            # does the point face view b well enough for b's depth to judge it?
+            ray = poses[other][:3, 3] - pts
+            facing = np.einsum("ij,ij->i", nrm, ray) / np.maximum(
+                np.linalg.norm(ray, axis=1), 1e-12)
+            judges = (facing >= min_facing) | ~exempt
             support[mine] += measured & (np.abs(seen - z) <= options.tolerance)
-            violate[mine] += measured & (z < seen - options.tolerance)
+            violate[mine] += measured & (z < seen - options.tolerance) & judges
     return (support >= options.min_support) & ((violate == 0) | (support + options.slack > violate))
 
 
@@ -163,20 +190,44 @@ def surface_normals(points: NDArray[np.float64], guide: NDArray[np.float64],
     return normal * sign[:, None]
 
 
+def surface_thickness(points: NDArray[np.float64], normals: NDArray[np.float64],
+                      fused: FusedPoints, radius: float = 0.005, neighbours: int = 60
+                      ) -> NDArray[np.float64]:
+    """RMS spread (m) along each point's unit normal of the ``fused`` points within
+    ``radius`` (m) of it (at most ``neighbours``): how thick the reconstructed surface is
+    there. Noisy stereo (weak texture) gives a thick layer; inf where fewer than 5
+    fused points are near."""
+    if len(points) == 0 or len(fused.points) < 5:
+        return np.full(len(points), np.inf)
+    distance, index = cKDTree(fused.points).query(
+        points, min(neighbours, len(fused.points)), distance_upper_bound=radius, workers=2)
+    valid = np.isfinite(distance)
+    index = np.where(valid, index, 0)
+    weight = valid.astype(np.float64)
+    count = weight.sum(1)
+    neighbour = fused.points[index]
+    centre = (neighbour * weight[..., None]).sum(1) / np.maximum(count, 1)[:, None]
+    offset = np.einsum("nkj,nj->nk", neighbour - centre[:, None, :], normals)
+    spread = np.sqrt((offset ** 2 * weight).sum(1) / np.maximum(count, 1))
+    return np.where(count >= 5, spread, np.inf)
+
+
 def fuse(dense: DensePoints, poses: NDArray[np.float64], k: NDArray[np.float64], width: int,
-         height: int, options: FusionOptions = FusionOptions()) -> FusedPoints:
+         height: int, options: FusionOptions = FusionOptions(),
+         table: tuple[float, float, float, float] | None = None) -> FusedPoints:
     """One oriented cloud (stereo normals) from the dense points of all pairs: the
     consistency check and the voxel average of the module's step 1.
 
     ``poses``: (N,4,4) world_from_camera of the views ``dense.view`` indexes; ``k``: the
-    3×3 calibration matrix of the images (``width`` × ``height`` px)."""
+    3×3 calibration matrix of the images (``width`` × ``height`` px); ``table``: the known
+    support plane (a, b, c, d, world frame), if any (see :func:`consistent`)."""
     counts = {"dense": len(dense.points)}
     if len(dense.points) == 0:
         empty = np.zeros((0, 3))
         return FusedPoints(empty, empty, empty, counts)
     keep = np.ones(len(dense.points), bool)
     if options.consistency:
-        keep = consistent(dense, poses, k, width, height, options)
+        keep = consistent(dense, poses, k, width, height, options, table)
     counts["consistent"] = int(keep.sum())
     if not keep.any():  # no point agrees with the other views' depths: nothing to fuse
         empty = np.zeros((0, 3))

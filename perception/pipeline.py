@@ -27,7 +27,13 @@ from perception.cloud import (
 )
 from perception.coverage import coverage
 from perception.dense import DenseOptions, DensePoints, densify
-from perception.fusion import FusedPoints, FusionOptions, fuse, surface_normals
+from perception.fusion import (
+    FusedPoints,
+    FusionOptions,
+    fuse,
+    surface_normals,
+    surface_thickness,
+)
 from perception.geometry import CameraIntrinsics
 from perception.sfm import ReconstructionError, SfmOptions, SparseModel, reconstruct
 
@@ -39,7 +45,9 @@ class PipelineOptions:
     """Settings of every stage, plus the coverage rules: the object model needs at least
     ``min_object_points`` points whose normals span ``min_sectors`` of 8 azimuth sectors
     (the orbit circles the object, so its model must have sides all round), and must fill
-    ``min_coverage`` of the object's outline in the views (:mod:`perception.coverage`).
+    ``min_coverage`` of the object's outline in the views (:mod:`perception.coverage`),
+    counting only points where the fused surface is thinner than ``max_thickness`` (m,
+    RMS along the normal; inf counts every point).
     An object with fewer than ``min_object_features`` sparse features on it has too little
     texture (the reason given when it cannot be modelled)."""
 
@@ -49,8 +57,9 @@ class PipelineOptions:
     cleanup: CleanupOptions = field(default_factory=CleanupOptions)
     min_object_points: int = 300
     min_sectors: int = 5
-    min_coverage: float = 0.6
+    min_coverage: float = 0.5
     min_object_features: int = 40
+    max_thickness: float = 0.0005
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,7 +183,8 @@ def build_model(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         fusion_options = replace(fusion_options, **{
             name: getattr(fusion_options, name) * scale for name in
             ("tolerance", "voxel", "radius")})
-    fused = fuse(dense, sparse.poses, k, intrinsics.width, intrinsics.height, fusion_options)
+    fused = fuse(dense, sparse.poses, k, intrinsics.width, intrinsics.height, fusion_options,
+                 table)
     timing["fusion_s"] = time.perf_counter() - t
     t = time.perf_counter()
     say("clean-up")
@@ -197,8 +207,13 @@ def build_model(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
         raise _refuse(sparse, fused, roi, table, options, f"its points face {sectors} of 8 "
                       f"directions (at least {options.min_sectors} needed)")
     t = time.perf_counter()
+    reliable = None
+    if np.isfinite(options.max_thickness):
+        limit = options.max_thickness * (1.0 if sparse.metric else 2.0 * roi.radius / 0.27)
+        reliable = surface_thickness(cloud.points, cloud.normals, fused,
+                                     fusion_options.radius, fusion_options.neighbours) < limit
     covered = coverage(cloud.points, cloud.normals, sparse.poses[sparse.registered], k,
-                       intrinsics.width, intrinsics.height, table=table)
+                       intrinsics.width, intrinsics.height, table=table, reliable=reliable)
     timing["coverage_s"] = time.perf_counter() - t
     if covered < options.min_coverage:
         raise _refuse(sparse, fused, roi, table, options, f"only {100 * covered:.0f} % of its "

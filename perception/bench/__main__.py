@@ -56,7 +56,7 @@ VARIANTS: dict[str, PipelineOptions] = {
                        min_keypoints=80),
         dense=DenseOptions(workers=1),
         fusion=FusionOptions(consistency=False, normals="stereo", voxel=0.0003),
-        min_coverage=0.0),
+        min_coverage=0.0, max_thickness=float("inf")),
 }
 
 

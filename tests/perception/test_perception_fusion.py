@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,14 @@ import pytest
 from perception.cloud import refine_table
 from perception.coverage import coverage
 from perception.dense import DensePoints
-from perception.fusion import FusedPoints, FusionOptions, consistent, fuse, surface_normals
+from perception.fusion import (
+    FusedPoints,
+    FusionOptions,
+    consistent,
+    fuse,
+    surface_normals,
+    surface_thickness,
+)
 from perception.geometry import CameraIntrinsics, look_at
 
 K = CameraIntrinsics.default(160, 120)
@@ -144,3 +152,62 @@ def test_no_consistent_point_gives_an_empty_fusion_not_a_crash():
                         {0: nothing, 1: nothing, 2: nothing})
     fused = fuse(dense, poses, K.matrix, K.width, K.height, FusionOptions())
     assert len(fused.points) == 0 and fused.counts["consistent"] == 0
+
+
+def _grazing_case(height: float) -> tuple[DensePoints, np.ndarray]:
+    """A wall patch x = 0 around ``height`` (m) above the table z = 0, seen squarely by
+    views 0 and 1 (which agree on it: one support each) and at 80° by view 2, whose depth
+    map saw a surface 10 mm behind all of it (the table past a limb it did not match)."""
+    rng = np.random.default_rng(7)
+    slant = np.radians(80.0)
+    poses = np.concatenate([look_at((-0.3, 0.0, height), (0.0, 0.0, height)),
+                            look_at((-0.3, 0.03, height), (0.0, 0.0, height)),
+                            look_at((-0.3 * np.cos(slant), -0.3 * np.sin(slant), height),
+                                    (0.0, 0.0, height))])
+    patch = np.column_stack([np.zeros(3000), rng.uniform(-0.01, 0.01, 3000),
+                             height + rng.uniform(-0.002, 0.002, 3000)])
+    points = np.concatenate([patch, patch])
+    view = np.concatenate([np.zeros(3000, int), np.ones(3000, int)])
+    normals = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
+    depths = {0: _depth(patch, poses[0]), 1: _depth(patch, poses[1])}
+    cam_from_world = np.linalg.inv(poses[2])
+    farthest = (patch @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])[:, 2].max()
+    depths[2] = np.full_like(depths[0], farthest + 0.010)
+    return DensePoints(points, normals, view, depths), poses
+
+
+def test_a_view_the_point_does_not_face_cannot_veto_it_except_beside_the_table():
+    """Only views the point's normal faces within ``facing_angle`` may count against it
+    (a grazing view's depth there is unreliable); within ``strict_height`` of the table
+    every view may (the corner where a face meets the table is what the check is for)."""
+    options = FusionOptions(check_views=2)
+    high, poses = _grazing_case(0.05)
+    kept = consistent(high, poses, K.matrix, K.width, K.height, options, (0.0, 0.0, 1.0, 0.0))
+    assert kept[:3000].mean() > 0.9
+    strict = replace(options, facing_angle=np.pi)  # the check before: every view vetoes
+    assert consistent(high, poses, K.matrix, K.width, K.height, strict)[:3000].mean() < 0.1
+    low, poses = _grazing_case(0.004)
+    kept = consistent(low, poses, K.matrix, K.width, K.height, options, (0.0, 0.0, 1.0, 0.0))
+    assert kept[:3000].mean() < 0.1
+
+
+def test_a_thick_noisy_cloud_reads_as_less_covered_than_a_thin_one():
+    """Only points on a thin local surface fill the outline when ``reliable`` is given:
+    stereo noise of a weakly textured object blankets the outline without lying on it."""
+    rng = np.random.default_rng(8)
+    direction = rng.normal(size=(40000, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    poses = np.concatenate([look_at(0.3 * np.array([np.cos(a), np.sin(a), 0.3]), (0, 0, 0))
+                            for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)])
+    k = CameraIntrinsics.default()
+    thin = 0.04 * direction + rng.normal(0, 1e-4, (40000, 1)) * direction
+    noisy = direction[:, 0] > 0.2  # one side is stereo noise ±2 mm along the normal
+    thick = thin + np.where(noisy[:, None], rng.normal(0, 2e-3, (40000, 1)) * direction, 0)
+    scores = []
+    for cloud in (thin, thick):
+        fused = FusedPoints(cloud, direction, direction, {})
+        spread = surface_thickness(cloud, direction, fused)
+        scores.append(coverage(cloud, direction, poses, k.matrix, k.width, k.height,
+                               reliable=spread < 5e-4))
+        assert coverage(cloud, direction, poses, k.matrix, k.width, k.height) > 0.9
+    assert scores[0] > 0.9 and scores[1] < 0.8 * scores[0]

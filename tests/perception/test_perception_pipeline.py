@@ -51,7 +51,8 @@ def test_known_poses_reconstruct_the_true_surface(request, fixture, obj, roi, ta
     assert np.degrees(score.normal_p90) < 25.0
     # no slab of the table beside the straight bottom edges, with or without the known plane
     assert score.table_fraction < 0.005
-    assert result.coverage > 0.6  # the estimate errs low (docs/perception.md)
+    # the estimate errs low, never high (docs/perception.md): it is what refuses thin clouds
+    assert result.coverage <= score.completeness + 0.03
     # refined poses are closer to the truth than the arm's (1 mm σ per axis)
     refined = np.linalg.norm(result.sparse.poses[:, :3, 3] - capture.true_poses[:, :3, 3], axis=1)
     given = np.linalg.norm(capture.poses[:, :3, 3] - capture.true_poses[:, :3, 3], axis=1)
