@@ -30,6 +30,14 @@ class PlannedGrasp:
                 "width": round(self.width, 4), "F": round(self.score, 3)}
 
 
+STANCE_THICKNESS = 0.003
+"""m: how thick a fused surface may be and still count as covered in the model's coverage
+estimate (perception.pipeline max_thickness). The orbit's stances around the table each
+carry the base's drift since the start (docs/base.md "Drift": about 5 mm per metre), so
+the same face seen from two stances is a few millimetres thick; the bench's single-orbit
+0.5 mm would refuse every model the robot builds."""
+
+
 def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
                 poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float,
                 min_sectors: int, say: Progress) -> tuple[np.ndarray, np.ndarray]:
@@ -49,7 +57,9 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     try:
         result = build_model(list(images), list(names), intrinsics, np.asarray(poses),
                              Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
-                             PipelineOptions(min_sectors=min_sectors), progress=progress)
+                             PipelineOptions(min_sectors=min_sectors,
+                                             max_thickness=STANCE_THICKNESS),
+                             progress=progress)
     except ReconstructionError as exc:
         raise Failed("model_failed", str(exc)) from None
     say(1.0, f"model of {len(result.cloud)} oriented points")
