@@ -13,7 +13,8 @@ Conventions (used by every module of ``perception`` and by ``sim_stubs``)
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -110,6 +111,38 @@ def as_pose(matrix: ArrayLike, name: str = "pose") -> NDArray[np.float64]:
             or not np.allclose(t[3], [0, 0, 0, 1])):
         raise InputError(f"{name} is not a rigid transform (rotation not orthonormal)")
     return t
+
+
+def as_views(images: Sequence[ArrayLike], camera: CameraIntrinsics, poses: ArrayLike,
+             table_z: float, what: str, views: tuple[int, int]) -> NDArray[np.float64]:
+    """Validate wrist views for a fit against the table: ``camera`` an intrinsics,
+    ``table_z`` a finite height (m), ``views`` (min, max) images of ``camera``'s size
+    (H×W×3 uint8 RGB), one rigid world_from_camera pose each; ``what`` names the fit in
+    the messages. The poses as a (V,4,4) array."""
+    if not isinstance(camera, CameraIntrinsics):
+        raise InputError("camera must be a perception.geometry.CameraIntrinsics")
+    if not (isinstance(table_z, (int, float)) and not isinstance(table_z, bool)
+            and math.isfinite(table_z)):
+        raise InputError(f"table_z must be a finite height (m), got {table_z!r}")
+    n = len(images)
+    if not views[0] <= n <= views[1]:
+        raise InputError(f"{what} takes {views[0]}–{views[1]} views, got {n}")
+    try:
+        stack = np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("poses must be numeric (V,4,4) world_from_camera matrices") from None
+    if stack.ndim != 3 or stack.shape[1:] != (4, 4):
+        raise InputError(f"poses must be (V,4,4) world_from_camera, got shape {stack.shape}")
+    if len(stack) != n:
+        raise InputError(f"{n} images but {len(stack)} poses: the poses must be one per view")
+    for i, pose in enumerate(stack):
+        as_pose(pose, f"pose of view {i}")
+    for i, image in enumerate(images):
+        image = np.asarray(image)
+        if image.shape != (camera.height, camera.width, 3) or image.dtype != np.uint8:
+            raise InputError(f"view {i} is {image.shape} {image.dtype}, expected "
+                             f"{camera.height}×{camera.width}×3 uint8 RGB")
+    return stack
 
 
 def invert_pose(pose: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -29,7 +29,6 @@ over arrays; no devices, no network.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -42,7 +41,7 @@ from perception.cloud import CleanupError, CleanupOptions, Roi, clean_cloud
 from perception.coverage import coverage
 from perception.dense import DenseOptions, densify
 from perception.fusion import FusionOptions, fuse, surface_normals
-from perception.geometry import CameraIntrinsics, InputError, as_pose, invert_pose
+from perception.geometry import CameraIntrinsics, InputError, as_views, invert_pose
 from perception.sfm import (
     MIN_IMAGES,
     ReconstructionError,
@@ -117,32 +116,9 @@ class PartialCloud:
 
 def _check(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics, poses: ArrayLike,
            roi: Roi, table_z: float) -> Array:
-    if not isinstance(camera, CameraIntrinsics):
-        raise InputError("camera must be a perception.geometry.CameraIntrinsics")
     if not isinstance(roi, Roi):
         raise InputError("roi must be a perception.cloud.Roi (centre m, radius m, map)")
-    if not (isinstance(table_z, (int, float)) and not isinstance(table_z, bool)
-            and math.isfinite(table_z)):
-        raise InputError(f"table_z must be a finite height (m), got {table_z!r}")
-    n = len(images)
-    if not MIN_VIEWS <= n <= MAX_VIEWS:
-        raise InputError(f"a re-observation takes {MIN_VIEWS}–{MAX_VIEWS} views, got {n}")
-    try:
-        stack = np.asarray(poses, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("poses must be numeric (V,4,4) world_from_camera matrices") from None
-    if stack.ndim != 3 or stack.shape[1:] != (4, 4):
-        raise InputError(f"poses must be (V,4,4) world_from_camera, got shape {stack.shape}")
-    if len(stack) != n:
-        raise InputError(f"{n} images but {len(stack)} poses: one pose per view")
-    for i, pose in enumerate(stack):
-        as_pose(pose, f"pose of view {i}")
-    for i, image in enumerate(images):
-        image = np.asarray(image)
-        if image.shape != (camera.height, camera.width, 3) or image.dtype != np.uint8:
-            raise InputError(f"view {i} is {image.shape} {image.dtype}, expected "
-                             f"{camera.height}×{camera.width}×3 uint8 RGB")
-    return stack
+    return as_views(images, camera, poses, table_z, "a re-observation", (MIN_VIEWS, MAX_VIEWS))
 
 
 def _looking(poses: Array, camera: CameraIntrinsics, centre: Array) -> float:

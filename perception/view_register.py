@@ -64,7 +64,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from grasp.cloud import OrientedCloud
 from grasp.uncertainty import planar_of, planar_pose
-from perception.geometry import CameraIntrinsics, InputError, as_pose
+from perception.geometry import CameraIntrinsics, InputError, as_views
 from perception.register import Registration
 
 Array = NDArray[np.float64]
@@ -531,31 +531,10 @@ def _peaks(grid: Array, costs: Array, count: int, opt: ViewRegistrationOptions) 
 
 def _check(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics, poses: ArrayLike,
            model: OrientedCloud, table_z: float) -> Array:
-    if not isinstance(camera, CameraIntrinsics):
-        raise InputError("camera must be a perception.geometry.CameraIntrinsics")
     if not isinstance(model, OrientedCloud):
         raise InputError("model must be an OrientedCloud (map, outward normals)")
-    if not (isinstance(table_z, (int, float)) and not isinstance(table_z, bool)
-            and math.isfinite(table_z)):
-        raise InputError(f"table_z must be a finite height (m), got {table_z!r}")
-    n = len(images)
-    if not MIN_VIEWS <= n <= MAX_VIEWS:
-        raise InputError(f"a view registration takes {MIN_VIEWS}–{MAX_VIEWS} views, got {n}")
-    try:
-        stack = np.asarray(poses, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("poses must be numeric (V,4,4) world_from_camera matrices") from None
-    if stack.ndim != 3 or stack.shape[1:] != (4, 4) or len(stack) != n:
-        raise InputError(f"poses must be ({n},4,4) world_from_camera, one per view, got "
-                         f"shape {stack.shape}")
-    for i, pose in enumerate(stack):
-        as_pose(pose, f"pose of view {i}")
-    for i, image in enumerate(images):
-        image = np.asarray(image)
-        if image.shape != (camera.height, camera.width, 3) or image.dtype != np.uint8:
-            raise InputError(f"view {i} is {image.shape} {image.dtype}, expected "
-                             f"{camera.height}×{camera.width}×3 uint8 RGB")
-    return stack
+    return as_views(images, camera, poses, table_z, "a view registration",
+                    (MIN_VIEWS, MAX_VIEWS))
 
 
 def register_views(images: Sequence[NDArray[np.uint8]], camera: CameraIntrinsics,
