@@ -43,16 +43,20 @@ class SimDaemon:
 
     def __init__(self, workdir: Path, time_scale: float = 4.0, user: str | None = None,
                  password: str | None = None, robot: str = "sim",
-                 start_timeout: float = 90.0) -> None:
+                 start_timeout: float = 90.0, pick: dict[str, int | float] | None = None
+                 ) -> None:
         self.robot = robot
         workdir.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, "-m", "app", "run", "--sim", "--ui", "--robot", robot,
                "--time-scale", str(time_scale), "--listen", free_endpoint(),
                "--ui-port", free_endpoint().rsplit(":", 1)[1],
                "--journal", str(workdir / "journal.sqlite")]
-        if user is not None:
+        text = "" if user is None else f'[ui]\nuser = "{user}"\npassword = "{password or ""}"\n'
+        if pick:  # [pick] settings (docs/app.md), e.g. fewer re-orbits to keep a test short
+            text += "[pick]\n" + "".join(f"{k} = {v}\n" for k, v in pick.items())
+        if text:
             cfg = workdir / "robot.toml"
-            cfg.write_text(f'[ui]\nuser = "{user}"\npassword = "{password or ""}"\n')
+            cfg.write_text(text)
             cmd += ["--config", str(cfg)]
         self.stderr_path = workdir / "daemon.stderr"
         self._err = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in close()

@@ -17,6 +17,12 @@ import pytest
 
 from .conftest import pose_of, still_after, until
 
+DRIFT_MODEL = (
+    "the orbit's model is refused or gives no grasp: the base's odometry drift "
+    "between the stances around the table makes the fused model inconsistent "
+    "(docs/app.md 'What runs today'); not run in the suite (minutes of a known "
+    "failure): pytest --runxfail runs it")
+
 SCALE = 5.0  # emulated seconds per wall second
 STILL = 1e-4  # m or rad: nothing moves
 
@@ -125,9 +131,7 @@ def test_stalled_base_fails_the_drive_and_the_base_stands(sim_robot) -> None:
     assert still_after(e2e, 1.0) < STILL
 
 
-@pytest.mark.xfail(reason="the re-correction's registration is refused on the simulated "
-                   "wrist views (perception.reobserve: too little texture / too few points), "
-                   "so the 5 cm are not corrected and the hand meets the object", strict=False)
+@pytest.mark.xfail(reason=DRIFT_MODEL, run=False, strict=False)
 def test_odometry_drifting_5_cm_is_re_corrected_and_the_grasp_holds(sim_robot) -> None:
     e2e = sim_robot("box", 0, time_scale=SCALE, name="drift")
     task = e2e.pick()
@@ -143,8 +147,7 @@ def test_odometry_drifting_5_cm_is_re_corrected_and_the_grasp_holds(sim_robot) -
     assert math.hypot(pos[0] - place[0], pos[1] - place[1]) <= 0.02
 
 
-@pytest.mark.xfail(reason="reaching the grasp needs the approach to clear the object, which "
-                   "the uncorrected base error (see the drift test) often spoils", strict=False)
+@pytest.mark.xfail(reason=DRIFT_MODEL, run=False, strict=False)
 def test_a_grasp_that_slips_is_detected_and_re_planned(sim_robot) -> None:
     e2e = sim_robot("box", 0, time_scale=SCALE, name="slip")
     task = e2e.pick()

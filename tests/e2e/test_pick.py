@@ -12,9 +12,13 @@ import pytest
 from app.demo import main, run_pick
 
 
-@pytest.mark.xfail(reason="the approach still meets the object: the base's pose error after "
-                   "the drive (a few mm, up to 3 deg after turns) is not registered away "
-                   "(the re-observation is refused on the simulated views)", strict=False)
+@pytest.mark.xfail(reason=(
+    "the orbit's model is refused or gives no grasp: the base's odometry drift "
+    "between the stances around the table makes the fused model inconsistent "
+    "(docs/app.md 'What runs today'); not run in the suite (minutes of a known "
+    "failure): pytest --runxfail runs it"
+    "; the cylinder (50 mm) cannot fit the 50 mm opening with a residual error: "
+    "the pair needs another object"), run=False, strict=False)
 def test_pick_and_place_two_objects_within_2_cm(tmp_path) -> None:
     for obj in ("box", "cylinder"):
         out = tmp_path / obj

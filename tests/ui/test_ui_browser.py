@@ -12,12 +12,14 @@ Each screen is saved under out/ui/. Missing Chromium FAILS (never skips).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from playwright.sync_api import Page, sync_playwright
 
@@ -41,7 +43,7 @@ TIMEOUT_MS = 20_000
 @pytest.fixture(scope="module")
 def robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimDaemon]:
     d = SimDaemon(tmp_path_factory.mktemp("ui-sim"), time_scale=4.0, user=USER,
-                  password=PASSWORD)
+                  password=PASSWORD, pick={"model_retries": 0})  # a pick ends in one orbit
     try:
         wait_until(lambda: (s := d.query("sim/world")) and s, 60.0, "the simulated world")
         yield d
@@ -196,12 +198,19 @@ def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
                (robot.query(f"task/status/{task}") or {}).get("state") in FINAL, 90.0,
                "an orbit image or the task's end")
     shot(page, "follow")
-    if page.locator("#orbit img").count() > 0:  # tap the middle of an orbit image: the
-        obj = robot.world()["objects"][0]["position"]  # view looks at the object (≤ 8°)
+    if page.locator("#orbit img").count() > 0:  # tap where the object's foot is in an
+        obj = robot.world()["objects"][0]["position"]  # orbit image (its pose as believed)
         page.locator("#orbit img").first.click()
-        box = tid(page, "camera").bounding_box()
+        camera = tid(page, "camera")
+        meta = json.loads(camera.get_attribute("data-meta") or "{}")
+        pose = np.asarray(meta["map_from_camera"], float).reshape(4, 4)
+        local = pose[:3, :3].T @ (np.asarray(obj, float) - pose[:3, 3])
+        u = meta["fx"] * local[0] / local[2] + meta["cx"]
+        v = meta["fy"] * local[1] / local[2] + meta["cy"]
+        box = camera.bounding_box()
         before = text(page, "pick-text")
-        page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.mouse.click(box["x"] + (u + 0.5) * box["width"] / meta["width"],
+                         box["y"] + (v + 0.5) * box["height"] / meta["height"])
         wait_until(lambda: text(page, "pick-text") != before, 10.0, "the tap's table point")
         marked = text(page, "pick-text")
         xy = [float(v) for v in marked.split("(", 1)[1].split(")", 1)[0].split(",")[:2]]

@@ -235,7 +235,10 @@ async function tapImage(image, u, v) {
   } catch (e) { toast(e.message); }
 }
 
-function showCamera(d) { $("camera").src = `data:image/png;base64,${d.png}`; ui.cameraImage = d.image; }
+function showCamera(d) {
+  $("camera").src = `data:image/png;base64,${d.png}`; ui.cameraImage = d.image;
+  $("camera").dataset.meta = JSON.stringify(d.meta || {}); // the pose a tap is resolved with
+}
 
 $("refresh-view").addEventListener("click", async () => {
   try {
