@@ -28,7 +28,7 @@ from py_trees.common import Status
 from behaviors.geometry import camera_pose, map_from_arm
 from behaviors.task import PickTask
 from behaviors.tree import Inputs, build_pick_tree
-from hardware.nodekit.payload import BadRequest, decode_object, number
+from common.payload import BadRequest, decode_object, number
 from hardware.nodekit.zenoh_config import build_config
 
 from . import requests as rq

@@ -1,5 +1,5 @@
 """Decoding the task interface's requests (docs/app.md "Task interface") with the node
-conventions of hardware.nodekit.payload: every problem is one `BadRequest(field,
+conventions of common.payload: every problem is one `BadRequest(field,
 message)`, answered `bad_request`; nothing moves."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from hardware.nodekit.payload import BadRequest, decode_object, numbers, validate_id
+from common.payload import BadRequest, decode_object, numbers, validate_id
 
 MAX_PICK_BYTES = 4 * 1024 * 1024  # a pick may carry an oriented cloud (the model extension)
 MAX_MODEL_POINTS = 60_000

@@ -1,4 +1,5 @@
-"""Serving commands: a bounded worker pool, idempotency by request id, JSON replies.
+"""Serving commands: a bounded worker pool and idempotency by request id (the JSON
+replies are `common.queries`).
 
 - `WorkerPool(workers, backlog)`: at most `workers` commands run at once and `backlog`
   wait; `submit` returns False when both are full (the caller answers `busy`). A job's
@@ -7,12 +8,10 @@
   first still runs waits for its result; a repeat afterwards gets the recorded result
   again (the last `history` finished ids are kept); the same id for another command is a
   conflict.
-- `reply_json(query, body, ok)`: one JSON reply (`reply` when ok, else `reply_err`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -22,10 +21,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
-import zenoh
-
 log = logging.getLogger(__name__)
-JSON = zenoh.Encoding.APPLICATION_JSON
 Answer = Callable[[dict[str, Any], bool], None]  # (result body, ok)
 
 
@@ -141,22 +137,3 @@ class RequestLedger:
             return len(self._entries)
 
 
-def reply_json(query: zenoh.Query, body: dict[str, Any], ok: bool) -> bool:
-    """Answer `query` with `body` as JSON (reply when `ok`, else reply_err) and finalise
-    it; False (logged) when the reply could not be sent (the querier is gone)."""
-    text = json.dumps(body)
-    try:
-        if ok:
-            query.reply(query.key_expr, text, encoding=JSON)
-        else:
-            query.reply_err(text, encoding=JSON)
-        query.drop()
-        return True
-    except zenoh.ZError as e:
-        log.warning("reply failed: %s", e)
-        return False
-
-
-def query_payload(query: zenoh.Query) -> bytes:
-    """The raw payload of `query` (empty when it has none)."""
-    return query.payload.to_bytes() if query.payload is not None else b""

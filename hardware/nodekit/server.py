@@ -34,9 +34,11 @@ from typing import Any
 
 import zenoh
 
-from .commands import Begin, RequestLedger, WorkerPool, query_payload, reply_json
+from common.payload import BadRequest, decode_object, optional_id
+from common.queries import query_payload, reply_json
+
+from .commands import Begin, RequestLedger, WorkerPool
 from .keys import NodeKeys
-from .payload import BadRequest, decode_object, optional_id
 from .watchdog import CommandWatchdog
 
 JSON = zenoh.Encoding.APPLICATION_JSON

@@ -18,7 +18,7 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
-from .payload import BadRequest, decode_object, number, validate_id
+from common.payload import BadRequest, decode_object, number, validate_id
 
 log = logging.getLogger(__name__)
 MAX_CLIENTS = 256

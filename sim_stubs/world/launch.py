@@ -10,6 +10,7 @@ listening on ``SimConfig.listen``).
 
 from __future__ import annotations
 
+import json
 import math
 import socket
 import time
@@ -91,9 +92,13 @@ def free_loopback_endpoint() -> str:
 
 
 def _session(listen: str) -> zenoh.Session:
-    from hardware.nodekit.zenoh_config import loopback_config
-
-    return zenoh.open(loopback_config(listen=(listen,)))
+    """The world's own peer session: listening on `listen` only, multicast scouting off
+    (loopback by default, docs/sim.md)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
 
 
 class SimRobot:
@@ -177,7 +182,7 @@ class SimRobot:
         Raises BadRequest naming the field."""
         import threading
 
-        from hardware.nodekit.payload import BadRequest, number, numbers
+        from common.payload import BadRequest, number, numbers
 
         keys = set(request) - {"over"}
         if len(keys) != 1:

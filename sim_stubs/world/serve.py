@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from hardware.nodekit.commands import query_payload, reply_json
-from hardware.nodekit.payload import BadRequest, decode_object, number, numbers, optional_id
+from common.payload import BadRequest, decode_object, number, numbers, optional_id
+from common.queries import query_payload, reply_json
 
 from .render import (
     RenderThread,

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from hardware.nodekit.commands import Begin, RequestLedger, WorkerPool
-from hardware.nodekit.payload import (
+from common.payload import (
     BadRequest,
     decode_object,
     nesting_depth,
@@ -21,6 +20,7 @@ from hardware.nodekit.payload import (
     numbers,
     validate_id,
 )
+from hardware.nodekit.commands import Begin, RequestLedger, WorkerPool
 from hardware.nodekit.watchdog import Heartbeats, Watchdog
 from hardware.nodekit.zenoh_config import (
     DEFAULT_ROUTER,

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from hardware.nodekit.payload import BadRequest, boolean, number, optional_id
+from common.payload import BadRequest, boolean, number, optional_id
 
 from ..model import BaseModel
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from hardware.nodekit.payload import BadRequest, decode_object
+from common.payload import BadRequest, decode_object
 from hardware.nodekit.server import (
     MISC,
     MOTION,

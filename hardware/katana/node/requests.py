@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from hardware.nodekit.payload import (
+from common.payload import (
     BadRequest,
     boolean,
     choice,

@@ -21,7 +21,7 @@ from typing import Any
 
 import zenoh
 
-from hardware.nodekit.payload import BadRequest
+from common.payload import BadRequest
 from hardware.nodekit.server import (
     MISC,
     MOTION,
