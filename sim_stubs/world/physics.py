@@ -49,6 +49,7 @@ SQUEEZE_TARGET = 0.0
 # geom roles
 _OTHER, _TABLE, _FLOOR, _OBJECT, _ARM, _BASE, _PAD1, _PAD2, _HAND = range(9)
 _ROBOT_ROLES = (_ARM, _BASE, _PAD1, _PAD2, _HAND)
+_HAND_ROLES = (_PAD1, _PAD2, _HAND)
 
 
 @dataclass(frozen=True)
@@ -309,13 +310,17 @@ class World:
         candidate = (robot1 & env2) | (robot2 & env1)
         if not candidate.any():
             return []
-        # a grasp lasts from both pads holding the object until neither pad is near it:
-        # the object turning or shifting in the closed hand (a pad's contact normal tilting
-        # past 45°, one pad losing touch for a step) is still held, not a collision
+        # a grasp lasts from both pads holding the object until no part of the hand
+        # touches it or is near it: the object turning or shifting in the closed hand (a
+        # pad's contact normal tilting past 45°, the object against a finger's side, one
+        # pad losing touch for a step) is still held, not a collision
         if all(self.pad_contact()):
             self._grasping = True
-        elif self._grasping and all(g is None for g in self.pad_gaps()):
-            self._grasping = False
+        elif self._grasping:
+            hand = np.isin(r1, _HAND_ROLES) & (r2 == _OBJECT) | np.isin(r2, _HAND_ROLES) & (
+                r1 == _OBJECT)
+            if not hand.any() and all(g is None for g in self.pad_gaps()):
+                self._grasping = False
         held = self._grasping
         closing = self.data.site_xmat[self._tool].reshape(3, 3)[:, 0]
         out = []
@@ -327,7 +332,7 @@ class World:
             if other == _OBJECT:
                 if role in (_PAD1, _PAD2) and abs(normal[i] @ closing) > GRASP_NORMAL_COS:
                     continue  # a pad on the object: grasping
-                if held and role in (_PAD1, _PAD2, _HAND):
+                if held and role in _HAND_ROLES:
                     continue  # the held object resting against the hand
             mujoco.mj_contactForce(self.model, self.data, int(i), force)
             depth = -float(dist[i])
