@@ -148,6 +148,8 @@ def from_dict(raw: dict[str, Any], base_dir: Path = Path(".")) -> DaemonConfig:
         standoff=_get(pick, "standoff", (int, float), 0.45, "pick"),
         model_retries=_get(pick, "model_retries", int, 2, "pick"),
         grasp_retries=_get(pick, "grasp_retries", int, 2, "pick"),
+        record_dir=None if "record_dir" not in pick else str(
+            base_dir / _get(pick, "record_dir", str, None, "pick")),
         timeouts=timeouts,
     )
     ws = raw.get("workspace", {})

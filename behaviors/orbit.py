@@ -106,7 +106,7 @@ class Orbit(Stage):
                 shot = yield self.port.capture(s.camera_timeout)
                 frame = self.require(shot, "camera_failed", f"image {i + 1}")
                 cam = geo.camera_pose(reached, arm, s.tool_from_camera, s.arm_model)
-                images.append((f"view_{rnd}_{k}_{i:03d}.png", frame, cam))
+                images.append((f"view_{rnd}_{k}_{i:03d}.png", frame, cam, k))
         if len(images) < s.min_views:
             raise self.fail("orbit_unreachable", f"only {len(images)} images taken from "
                             f"{len(stances)} stance(s) (at least {s.min_views} needed)")

@@ -93,3 +93,7 @@ class PickSettings:
     open_fraction: float = 0.9  # the gripper counts as fully open above this (0 … 1)
     camera_timeout: float = 5.0
     move_timeout: float = 30.0
+    # a directory the model stage writes each orbit into (images, CAMERA.json, POSES.json
+    # with the poses the robot believed, in the format `python -m perception model` reads),
+    # so that a model the robot refused can be rebuilt and studied offline; None: nothing
+    record_dir: str | None = None

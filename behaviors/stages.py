@@ -22,6 +22,7 @@ from .pending import Outcome, ProcessJob
 from .stage import Script, Stage
 from .stances import stance_around, stance_for
 from .task import PickTask
+from .settings import PickSettings
 from .work import (
     PlannedGrasp,
     StanceSpec,
@@ -73,8 +74,9 @@ class ModelSupplied(Stage):
 
 
 class BuildModel(Stage):
-    """Reconstructs the object's oriented cloud from the orbit images in a worker process
-    (perception pipeline), reporting its progress."""
+    """Reconstructs the object's oriented cloud from the orbit images (`images`: (name,
+    frame, world_from_camera, stance index) each) in a worker process, the stances first
+    aligned to each other (`work.align_stances`), reporting its progress."""
 
     stage = "model"
     keys = {"images": R, "target": R, "cloud": W}
@@ -84,8 +86,9 @@ class BuildModel(Stage):
         frame0 = images[0][1]
         job = ProcessJob(build_cloud, [im[1].image for im in images], [im[0] for im in images],
                          frame0.intrinsics, np.stack([im[2] for im in images]),
-                         tuple(self.bb.get("target")), 0.12, self.settings.model_min_sectors,
-                         name="model")
+                         [im[3] for im in images], tuple(self.bb.get("target")), 0.12,
+                         table_height(self.settings), self.settings.model_min_sectors,
+                         self.settings.record_dir, name="model")
         out = yield job
         self.bb.set("cloud", self.require(out, "model_failed"))
 
@@ -154,6 +157,13 @@ class PlanGrasp(Stage):
         self.bb.set("grasp", grasps[0])
         self.bb.set("stance", stance)
         self.say(f"grasp {grasps[0].summary()}", 1.0)
+
+
+def table_height(settings: PickSettings) -> float | None:
+    """The table top's height in map (m): the known table's, else the configured one."""
+    if settings.table_footprint is not None:
+        return float(settings.table_footprint.center[2])
+    return settings.table
 
 
 def task_place(stage: Stage) -> tuple[float, ...] | None:

@@ -39,11 +39,17 @@ the same face seen from two stances is a few millimetres thick; the bench's sing
 
 
 def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
-                poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float,
-                min_sectors: int, say: Progress) -> tuple[np.ndarray, np.ndarray]:
+                poses: np.ndarray, stances: Sequence[int], roi_centre: Sequence[float],
+                roi_radius: float, table_z: float | None, min_sectors: int,
+                record: str | None, say: Progress) -> tuple[np.ndarray, np.ndarray]:
     """Orbit images with their camera poses (map) and intrinsics
     (perception.geometry.CameraIntrinsics) → the object's oriented cloud (points, normals
-    in map). Failed("model_failed", reason) when the images cannot give one."""
+    in map). ``stances``: per image, the base stance it was taken from; the views of
+    several stances are first brought into one frame (:func:`align_stances`; ``table_z``
+    the table top's height in map, m, or None).
+    Failed("model_failed", reason) when the images cannot give one. ``record``: a
+    directory that gets the images, CAMERA.json and POSES.json first (PickSettings
+    record_dir)."""
     from perception.cloud import Roi
     from perception.pipeline import PipelineOptions, build_model
     from perception.sfm import ReconstructionError
@@ -54,8 +60,17 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
         say(float(next(steps, 0.95)), message)
 
     say(0.0, f"reconstructing from {len(images)} views")
+    if record is not None:
+        record_orbit(record, images, names, intrinsics, poses)
+    poses = np.asarray(poses, float)
+    if len(set(stances)) > 1:
+        poses, keep = align_stances(images, names, intrinsics, poses, stances, roi_centre,
+                                    roi_radius, table_z, say)
+        images = [im for im, k in zip(images, keep, strict=True) if k]
+        names = [n for n, k in zip(names, keep, strict=True) if k]
+        poses = poses[keep]
     try:
-        result = build_model(list(images), list(names), intrinsics, np.asarray(poses),
+        result = build_model(list(images), list(names), intrinsics, poses,
                              Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
                              PipelineOptions(min_sectors=min_sectors,
                                              max_thickness=STANCE_THICKNESS),
@@ -64,6 +79,161 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
         raise Failed("model_failed", str(exc)) from None
     say(1.0, f"model of {len(result.cloud)} oriented points")
     return np.array(result.cloud.points), np.array(result.cloud.normals)
+
+
+STANCE_DRIFT = (math.radians(4.0), 0.05, 0.05)
+"""1σ (rad about the object, m, m) of the base's odometry error between two orbit stances:
+the prior of their alignment (the world's base drifted 7–41 mm and 0.3–3.1° over an
+orbit around the table's corner)."""
+STANCE_MIN_FITNESS = 0.05
+"""Share of a stance's points that must lie within 4 mm of the others' after its
+alignment (stances see different sides: only their common faces overlap)."""
+STANCE_MAX_RMSE = 0.0012
+"""m: the largest point-to-plane RMS of an accepted stance alignment (right ones gave
+0.4–1.0 mm on the simulated robot's orbits, a stance turned 40° fitted to 1.4 mm)."""
+
+
+def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
+                  poses: np.ndarray, stances: Sequence[int], roi_centre: Sequence[float],
+                  roi_radius: float, table_z: float | None, say: Progress
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The orbit's camera poses with each stance's base error relative to one reference
+    stance removed, and which views to keep.
+
+    Why: the views of one stance share one base pose (their relative poses are the arm's
+    forward kinematics, millimetre-exact), but between stances the base's odometry
+    drifts by centimetres; fused as they are, the stances' surfaces land side by side
+    and the model is refused or planned wrong. Each stance's views give a partial model
+    of their own (SfM with the believed poses, no coverage rule); the stance with the
+    most points is the reference; the others, nearest in orbit order first, are fitted
+    to the union of those already placed — a turn about z and a horizontal shift, what a
+    base error does — first by :func:`planar_fit` of their points (normals must agree;
+    prior :data:`STANCE_DRIFT`), and where that is not trustworthy (too little common
+    surface: stances on opposite sides of a box share only its top, which pins no
+    horizontal motion) by the photo-consistency of the placed model in the stance's own
+    images (:func:`perception.view_register.register_views`, which the texture of the
+    shared top pins). The stance's poses are moved by the fit. A stance neither fit
+    trusts (:data:`STANCE_MIN_FITNESS`, :data:`STANCE_MAX_RMSE`, a turn or shift beyond
+    3σ of :data:`STANCE_DRIFT`, a refused view fit) is left out (``keep`` False for its
+    views) when the others still hold half the views; else it stays unaligned. Frames:
+    map as the robot believes it at the reference stance; ``table_z``: the table top (m,
+    map; None: no view fit)."""
+    from grasp.cloud import OrientedCloud
+    from perception.cloud import Roi
+    from perception.geometry import InputError
+    from perception.pipeline import PipelineOptions, build_model
+    from perception.sfm import ReconstructionError
+    from perception.view_register import MAX_VIEWS, register_views
+
+    ids = np.asarray(stances)
+    out = np.array(poses, float)
+    keep = np.ones(len(ids), bool)
+    loose = PipelineOptions(min_sectors=1, min_coverage=0.0, min_object_points=100)
+    roi = Roi(tuple(float(v) for v in roi_centre), float(roi_radius))
+    centre = np.asarray(roi_centre, float)
+    clouds: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    groups = [int(g) for g in dict.fromkeys(ids.tolist())]
+    for n, g in enumerate(groups):
+        idx = np.flatnonzero(ids == g)
+        say(0.02 + 0.2 * n / len(groups), f"stance {n + 1}/{len(groups)}: its own model "
+            f"({len(idx)} views)")
+        try:
+            r = build_model([images[i] for i in idx], [names[i] for i in idx], intrinsics,
+                            out[idx], roi, loose)
+            clouds[g] = (np.array(r.cloud.points), np.array(r.cloud.normals))
+        except ReconstructionError as exc:
+            say(0.02 + 0.2 * (n + 1) / len(groups), f"stance {n + 1}: no model of its own "
+                f"({exc})")
+    if not clouds:
+        return out, keep
+    ref = max(clouds, key=lambda g: len(clouds[g][0]))
+    pts, nrm = clouds[ref]
+    order = sorted((g for g in groups if g != ref),
+                   key=lambda g: (abs(groups.index(g) - groups.index(ref)), groups.index(g)))
+    prior = np.diag(np.square(STANCE_DRIFT))
+    max_shift = 3 * math.hypot(*STANCE_DRIFT[1:])
+
+    def motion(t: np.ndarray) -> tuple[float, float]:
+        """(m, rad): how far the fit moves the object's centre, and its turn."""
+        moved = t[:2, :2] @ centre[:2] + t[:2, 3] - centre[:2]
+        return float(np.linalg.norm(moved)), math.atan2(t[1, 0], t[0, 0])
+
+    failed = []
+    for g in order:
+        idx = np.flatnonzero(ids == g)
+        label = f"stance {groups.index(g) + 1}"
+        transform = None
+        if g in clouds:
+            fit = planar_fit(clouds[g][0], pts, nrm, prior, roi_centre,
+                             observed_normals=clouds[g][1])
+            shift, turn = motion(fit.transform)
+            if (fit.fitness >= STANCE_MIN_FITNESS and fit.rmse <= STANCE_MAX_RMSE
+                    and abs(turn) < 3 * STANCE_DRIFT[0] - 1e-6 and shift <= max_shift):
+                transform = fit.transform
+                say(0.25, f"{label} aligned by its surface: {shift * 1000:.0f} mm, "
+                    f"{math.degrees(turn):.1f}° (fitness {fit.fitness:.2f}, rmse "
+                    f"{fit.rmse * 1000:.1f} mm)")
+            else:
+                sig = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
+                say(0.25, f"{label}: its surface does not pin it (fitness {fit.fitness:.2f},"
+                    f" rmse {fit.rmse * 1000:.1f} mm, {shift * 1000:.0f} mm, "
+                    f"{math.degrees(turn):.1f}°; 1σ {math.degrees(sig[0]):.2f}°, "
+                    f"{sig[1] * 1000:.1f} × {sig[2] * 1000:.1f} mm)")
+        if transform is None and table_z is not None:
+            use = idx[:MAX_VIEWS]
+            try:
+                reg = register_views([images[i] for i in use], intrinsics, out[use],
+                                     OrientedCloud(pts, nrm), float(table_z))
+            except InputError as exc:
+                reg = None
+                say(0.25, f"{label}: no view fit ({exc})")
+            if reg is not None:
+                shift, turn = motion(reg.transform)
+                if reg.ok and abs(turn) <= 3 * STANCE_DRIFT[0] and shift <= max_shift:
+                    transform = reg.transform
+                    say(0.25, f"{label} aligned by its images: {shift * 1000:.0f} mm, "
+                        f"{math.degrees(turn):.1f}° ({reg.message})")
+                else:
+                    say(0.25, f"{label}: not aligned by its images either "
+                        f"({reg.reason or 'too far'}: {reg.message})")
+        if transform is None:
+            failed.append(g)
+            continue
+        out[idx] = transform @ out[idx]
+        if g in clouds:
+            pts = np.vstack([pts, clouds[g][0] @ transform[:3, :3].T + transform[:3, 3]])
+            nrm = np.vstack([nrm, clouds[g][1] @ transform[:3, :3].T])
+    drop = np.isin(ids, failed)
+    if drop.any() and (~drop).sum() >= (len(ids) + 1) // 2:
+        keep = ~drop
+        say(0.3, f"left out {len(failed)} stance(s) that could not be aligned "
+            f"({int(drop.sum())} views)")
+    return out, keep
+
+
+def record_orbit(directory: str, images: Sequence[np.ndarray], names: Sequence[str],
+                 intrinsics: Any, poses: np.ndarray) -> None:
+    """One orbit into a fresh numbered folder under ``directory``, as `python -m
+    perception model DIR --camera DIR/CAMERA.json --poses DIR/POSES.json` reads it. A
+    folder that cannot be written is said on stderr and skipped: the pick goes on."""
+    import json
+    import sys
+    from pathlib import Path
+
+    import cv2
+
+    try:
+        root = Path(directory)
+        root.mkdir(parents=True, exist_ok=True)
+        out = root / f"orbit_{len(list(root.glob('orbit_*'))):03d}"
+        out.mkdir()
+        for name, image in zip(names, images, strict=True):
+            cv2.imwrite(str(out / name), np.ascontiguousarray(image[..., ::-1]))
+        (out / "CAMERA.json").write_text(json.dumps(intrinsics.to_json(), indent=1))
+        (out / "POSES.json").write_text(json.dumps(
+            {n: np.asarray(p).tolist() for n, p in zip(names, poses, strict=True)}, indent=1))
+    except OSError as exc:
+        print(f"model: cannot record the orbit into {directory}: {exc}", file=sys.stderr)
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +246,17 @@ class StanceSpec:
     base_from_arm: np.ndarray
     base_covariance: np.ndarray
     model_covariance: np.ndarray
+    max_failed: float = 0.0
+    """Share of F3's sigma points allowed without an IK solution (hardware.katana.reach
+    F3Options): above 0 when no stop pose met the strict term (:data:`FALLBACK_FAILED`)."""
+
+
+FALLBACK_FAILED = 0.5
+"""When no stop pose lets the arm reach a grasp at every sigma point of the predicted
+base error (the 5-DOF arm cannot turn a grasp's approach out of its plane, so a base
+error sideways can make the very same grasp unreachable), the stop pose is chosen
+tolerating this share of failed sigma points, each costing a re-plan in F3: the Correct
+stage re-checks the grasp after the drive and re-plans from where the base really is."""
 
 
 def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
@@ -101,9 +282,12 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
         if stance is None:
             reach = KatanaReach(np.asarray(arm_in_map, float))
         else:
+            from hardware.katana.reach import F3Options
+
             reach = KatanaReach.at_stance(Stance(np.asarray(stance.eta, float),
                                                  stance.base_from_arm, stance.base_covariance,
-                                                 stance.model_covariance))
+                                                 stance.model_covariance),
+                                          options=F3Options(max_failed=stance.max_failed))
         result = plan(cloud, table=table, reach=reach, top=4 * top + len(excluded))
     except (CloudError, ValueError) as exc:
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
@@ -233,8 +417,13 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                              BaseGeometry(base_from_arm=np.asarray(base_from_arm, float)),
                              model_covariance)
     p0 = np.asarray(start_covariance, float)
+    from hardware.katana.reach import F3Options
+
+    tolerant = KatanaStanceReach(options=F3Options(max_failed=FALLBACK_FAILED),
+                                 table=top_of_table)
     choice = search.choose(np.asarray(start, float),
-                           lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8)
+                           lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8,
+                           fallback=tolerant)
     if choice.best is None:
         raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
     # the first option whose straight leg keeps the base off the table (its legs, the
@@ -259,9 +448,12 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     failed: Failed | None = None
     for option in ranked[:STANCE_TRIES]:  # the next when no grasp with its pre-grasp and
         eta = tuple(float(v) for v in option.stance.eta)  # lift is reachable from one
-        say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there")
+        say(0.7, f"stop at ({eta[0]:.2f}, {eta[1]:.2f}, {eta[2]:.2f}); planning there"
+            + (" (no stop pose reaches a grasp at every sigma point of the predicted base "
+               "error: the grasp is re-checked after the drive)" if choice.fallback else ""))
         spec = StanceSpec(eta, np.asarray(base_from_arm, float),
-                          option.stance.base_covariance, np.asarray(model_covariance, float))
+                          option.stance.base_covariance, np.asarray(model_covariance, float),
+                          FALLBACK_FAILED if choice.fallback else 0.0)
         try:
             grasps = plan_grasps(points, normals, float(table.center[2]),
                                  se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
@@ -292,10 +484,16 @@ PLANAR_SCHEDULE = (0.03, 0.015, 0.008, 0.005)
 the object is up to ≈ 3 cm after a drive around the table)."""
 
 
+NORMAL_AGREEMENT = math.cos(math.radians(60.0))
+"""A correspondence of the planar fit needs its two normals within 60°: the two faces of
+a thin object (a 30 mm box) lie within the coarse correspondence distance of each other,
+and without this the far face seen from one stance snaps onto the near face of another."""
+
+
 def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np.ndarray,
                prior: np.ndarray, centre: Sequence[float], spacing: float = 0.004,
-               noise: float = 0.001, iterations: int = 15, outlier: float = 0.005
-               ) -> PlanarFit:
+               noise: float = 0.001, iterations: int = 15, outlier: float = 0.005,
+               observed_normals: np.ndarray | None = None) -> PlanarFit:
     """The most probable planar error (θ about `centre`, x, y; map) that brings the
     observed partial cloud (m, the map as the robot believes it) onto the model: the
     point-to-plane residuals (the model's normals; points thinned to `spacing` m so their
@@ -305,17 +503,36 @@ def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np
     fitted; a surface that pins only some planar directions (one face of a box, seen
     from the arm's side) corrects those and leaves the others at the prior, and the
     covariance says how well each is known (docs/app.md "Correct"). Gauss-Newton from 25
-    starts over ±2σ of the prior's shift, coarse to fine correspondences; the start with
-    the least posterior cost wins."""
+    starts over ±2σ of the prior's shift, coarse to fine correspondences, kept within 3σ
+    of the prior (farther, the data's pull is a box's face matched to the next one turned
+    by 90°); the start with the least posterior cost wins. With ``observed_normals`` a
+    correspondence also needs its normals within 60° (:data:`NORMAL_AGREEMENT`)."""
     from scipy.spatial import cKDTree
 
     obs = np.asarray(observed, float)
     cells = np.floor(obs / spacing).astype(np.int64)
-    obs = obs[np.sort(np.unique(cells, axis=0, return_index=True)[1])]
+    first = np.sort(np.unique(cells, axis=0, return_index=True)[1])
+    obs = obs[first]
+    on = None if observed_normals is None else np.asarray(observed_normals, float)[first]
     mp, mn = np.asarray(model_points, float), np.asarray(model_normals, float)
     tree = cKDTree(mp)
     c = np.asarray(centre, float)
     info_prior = np.linalg.inv(np.asarray(prior, float))
+    sig = np.sqrt(np.clip(np.diag(np.asarray(prior, float)), 0.0, None))
+    bound = 3.0 * sig  # beyond 3σ of the prior a fit has matched the wrong faces
+
+    def agree(v: np.ndarray, j: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """ok, and the observed normal (turned by θ) within 60° of the model's."""
+        if on is None or not ok.any():
+            return ok
+        ct, st = math.cos(v[0]), math.sin(v[0])
+        nx = ct * on[:, 0] - st * on[:, 1]
+        ny = st * on[:, 0] + ct * on[:, 1]
+        out = ok.copy()
+        k = np.flatnonzero(ok)
+        m = mn[j[k]]
+        out[k] = nx[k] * m[:, 0] + ny[k] * m[:, 1] + on[k, 2] * m[:, 2] > NORMAL_AGREEMENT
+        return out
 
     def moved_by(v: np.ndarray) -> np.ndarray:
         ct, st = math.cos(v[0]), math.sin(v[0])
@@ -331,7 +548,7 @@ def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np
             for _ in range(iterations):
                 moved = moved_by(x)
                 d, j = tree.query(moved, distance_upper_bound=distance)
-                ok = np.isfinite(d)
+                ok = agree(x, j, np.isfinite(d))
                 if ok.sum() < 20:
                     break
                 q, n, p = mp[j[ok]], mn[j[ok]], moved[ok]
@@ -341,24 +558,23 @@ def planar_fit(observed: np.ndarray, model_points: np.ndarray, model_normals: np
                                        n[:, 1]])
                 info = jac.T @ jac / noise ** 2 + info_prior
                 step = -np.linalg.solve(info, jac.T @ r / noise ** 2 + info_prior @ x)
-                x = x + step
+                x = np.clip(x + step, -bound, bound)
                 if abs(step[0]) < 1e-5 and np.abs(step[1:]).max() < 1e-5:
                     break
         moved = moved_by(x)
         d, j = tree.query(moved, distance_upper_bound=outlier)
-        ok = np.isfinite(d)
+        ok = agree(x, j, np.isfinite(d))
         r = np.einsum("ij,ij->i", moved[ok] - mp[j[ok]], mn[j[ok]])
         cost = (float(np.sum(np.minimum(r ** 2, outlier ** 2))) + (~ok).sum() * outlier ** 2
                 ) / noise ** 2 + float(x @ info_prior @ x)
         return x, info, cost
 
-    sig = np.sqrt(np.clip(np.diag(np.asarray(prior, float)), 0.0, None))
     fits = [refine(np.array([0.0, i * sig[1], k * sig[2]]))
             for i in (-2, -1, 0, 1, 2) for k in (-2, -1, 0, 1, 2)]
     x, info, _ = min(fits, key=lambda f: f[2])
     moved = moved_by(x)
     d, j = tree.query(moved, distance_upper_bound=0.004)
-    ok = np.isfinite(d)
+    ok = agree(x, j, np.isfinite(d))
     rmse = (float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved[ok] - mp[j[ok]],
                                             mn[j[ok]]) ** 2))) if ok.any() else math.inf)
     t = np.eye(4)

@@ -122,3 +122,33 @@ def test_the_width_checked_is_the_model_between_the_pads_not_the_voxel_count():
     gripper = default_model().gripper
     assert grasp_span(pose, (model, normals), gripper, 0.037) == pytest.approx(0.030, abs=0.001)
     assert grasp_span(pose, None, gripper, 0.037) == 0.037  # no model: the planned width
+
+
+def _back(centre, size=(0.03, 0.12, 0.06), spacing=0.002):
+    """The +x face and the ends of the box: what a stance across the table sees."""
+    model, normals = _box(centre, size, spacing)
+    keep = (normals[:, 0] > 0.5) | (np.abs(normals[:, 1]) > 0.5)
+    return model[keep], normals[keep]
+
+
+def test_with_normals_a_thin_box_far_face_does_not_snap_onto_its_near_face():
+    model, normals = _box(CENTRE, faces="front")  # near face and top: the placed stances
+    far, far_n = _back(CENTRE)
+    error = se2(0.01, 0.0, 0.0)  # the far stance believes the box 10 mm nearer its side
+    seen = _moved(far, np.linalg.inv(error))  # its far face now 20 mm from the near face
+    prior = np.diag(np.square([math.radians(4.0), 0.05, 0.05]))
+    fit = planar_fit(seen, model, normals, prior, CENTRE, observed_normals=far_n)
+    # no common face pins x: the fit leaves it at the prior and says so
+    assert abs(fit.transform[0, 3]) < 0.003
+    assert along(fit.covariance, fit.centre, CENTRE, (1, 0, 0)) > 0.02
+    # without the normals the far face is pulled onto the near face's plane
+    blind = planar_fit(seen, model, normals, prior, CENTRE)
+    assert blind.transform[0, 3] < -0.01
+
+
+def test_a_fit_stays_within_three_sigma_of_its_prior():
+    model, normals = _box(CENTRE)
+    seen = _moved(model, np.linalg.inv(se2(0.0, 0.0, math.radians(30.0))))
+    prior = np.diag(np.square([math.radians(2.0), 0.01, 0.01]))
+    fit = planar_fit(seen, model, normals, prior, CENTRE)
+    assert abs(math.atan2(fit.transform[1, 0], fit.transform[0, 0])) <= math.radians(6.0) + 1e-9

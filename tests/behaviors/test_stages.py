@@ -175,7 +175,7 @@ def test_build_model_fails_on_blank_images(ctx, tick):
     arm = map_from_arm((0, 0, 0), ctx.settings.base_from_plate, ctx.settings.arm_model)
     images = [(f"v{i}.png", Frame(np.full((240, 320, 3), 128, np.uint8), intr, 0.0),
                camera_pose((0.1 * i, 1.5, -1.0, -0.8, 0.0), arm, ctx.settings.tool_from_camera,
-                           ctx.settings.arm_model)) for i in range(4)]
+                           ctx.settings.arm_model), 0) for i in range(4)]
     put(ctx, images=images, target=np.array([0.32, 0.0, 0.08]))
     model = st.BuildModel(ctx)
     assert tick(model, timeout=120.0) == Status.FAILURE
@@ -253,7 +253,8 @@ def test_orbit_flies_views_and_takes_images(hub, arm, settings, tick, tmp_path):
         assert tick(orbit, timeout=120.0) == Status.SUCCESS, read(ctx, "failure")
         images = read(ctx, "images")
         assert len(images) == 3 and read(ctx, "orbit_round") == 1
-        for _, frame, cam in images:
+        for _, frame, cam, stance in images:
+            assert stance == 0  # no base: one stance
             assert frame.image.shape == (48, 64, 3)
             look = np.array([0.32, 0.0, 0.08]) - cam[:3, 3]
             assert look @ cam[:3, 2] / np.linalg.norm(look) > np.cos(np.radians(10))
