@@ -64,6 +64,38 @@ def move_along(stage: Stage, start: np.ndarray, end: np.ndarray, arm: np.ndarray
         yield from move(stage, q, what)
 
 
+FOLD_RISE = (0.08, 0.05, 0.03)
+"""m: how far the hand is first drawn straight up before a fold home, the most the arm
+reaches first."""
+
+
+def fold_home(stage: Stage, what: str) -> Script:
+    """The arm home, the hand first drawn straight up from where it stands (FK of the
+    joints it last reported): from a grasp or pre-grasp low over the table the fold is one
+    joint move whose motors run at their own speeds, and the wrist motor swept the fingers
+    11 mm into the table's top (a motor crash) in the simulated robot."""
+    from hardware.katana.kinematics import forward
+
+    from .stage import StageFailed
+
+    s = stage.settings
+    q = (stage.port.arm_state() or {}).get("joints")
+    if q is not None and len(q) == 5:
+        arm = arm_in_map(stage)
+        tool = arm @ forward(np.asarray(q, float), s.arm_model)
+        for rise in FOLD_RISE:
+            up = geo.raised(tool, rise)
+            if geo.solve(up, arm, s.arm_model, q) is None:
+                continue
+            try:
+                yield from move_along(stage, tool, up, arm, q, f"{what}: hand up")
+            except StageFailed as exc:
+                if exc.code != "unreachable":
+                    raise
+            break
+    yield from move(stage, s.home, what)
+
+
 def move(stage: Stage, joints, what: str) -> Script:
     """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
     out = yield stage.port.arm_move(joints, stage.settings.move_timeout)

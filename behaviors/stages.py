@@ -17,9 +17,9 @@ from py_trees.common import Access, Status
 from hardware.katana.model import Gripper
 
 from . import geometry as geo
-from .motions import arm_in_map, arrived, drive, move, move_along, pose_of
+from .motions import arm_in_map, arrived, drive, fold_home, move, move_along, pose_of
 from .pending import Outcome, ProcessJob
-from .stage import Script, Stage
+from .stage import Script, Stage, StageFailed
 from .stances import stance_around, stance_for
 from .task import PickTask
 from .settings import PickSettings
@@ -174,7 +174,8 @@ def task_place(stage: Stage) -> tuple[float, ...] | None:
 
 
 class DriveBase(Stage):
-    """Drives the base to the planned stance; with no base, says so and succeeds."""
+    """Drives the base to the planned stance, the arm folded home first; with no base,
+    says so and succeeds."""
 
     stage = "drive"
     keys = {"stance": R, "pose": R}
@@ -187,6 +188,9 @@ class DriveBase(Stage):
         if arrived(pose_of(self), stance):
             self.say("already at the stance", 1.0)
             return
+        # after a failed grasp the arm still stands at its pre-grasp over the table: a base
+        # turning with it sweeps the hand through the object and the table
+        yield from fold_home(self, "fold before driving")
         yield from drive(self, stance, self.settings.timeouts["drive"], "drive to the stance")
 
 
@@ -220,9 +224,10 @@ class Correct(Stage):
     a tilt on the pads or a turn about the closing axis). When it no longer fits or has
     no IK solution: `unreachable` (the tree re-plans from here). Before that, wrist RGB
     views of the model from here (`_wrist_pattern`: the arm's reachable, clear views
-    nearest `correct_views` directions over `correct_spread` of azimuth) give a partial
-    cloud (`perception.reobserve`) registered to the model (`perception.register`),
-    with one second look aimed where the object was seen when the fit is refused; a
+    nearest `correct_views` directions over `correct_spread` of azimuth) are fitted to the
+    model (`perception.view_register`), or when that fit is refused give a partial cloud
+    (`perception.reobserve`) registered to the model (`perception.register`), with one
+    second look aimed where the object was seen when the fit is refused; a
     refused fit keeps the planned grasp and says why. The grasp's width plus twice the
     residual error (`registered_residual` / `drive_residual`) must fit the gripper's
     opening, else `unreachable` with the grasp excluded (docs/app.md)."""
@@ -504,10 +509,13 @@ class CloseGripper(Stage):
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             self.say(f"gripper closed empty ({fraction:.2f} open): backing off", 0.5)
             yield self.port.arm_gripper(False, s.move_timeout)
-            q = geo.solve(geo.backed_off(grasp.pose, s.approach), arm_in_map(self),
-                          s.arm_model, grasp.joints)
-            if q is not None:
-                yield self.port.arm_move(q, s.move_timeout)
+            try:  # straight back out along the approach, as it came in
+                yield from move_along(self, np.asarray(grasp.pose, float),
+                                      geo.backed_off(grasp.pose, s.approach), arm_in_map(self),
+                                      grasp.joints, "back off")
+            except StageFailed as exc:
+                if exc.code != "unreachable":
+                    raise
             raise self.fail("grasp_empty", f"the gripper closed on nothing ({fraction:.2f} "
                             "open): the grasp is excluded from re-planning")
         self.bb.set("holding", True)
@@ -518,7 +526,7 @@ class Lift(Stage):
     """Lifts the object and checks it is still held (else grasp_slipped, grasp excluded)."""
 
     stage = "lift"
-    keys = {"grasp": R, "pose": R, "excluded": W, "holding": W}
+    keys = {"grasp": R, "pose": R, "excluded": W, "holding": W, "lifted": W}
 
     def script(self) -> Script:
         s = self.settings
@@ -533,8 +541,10 @@ class Lift(Stage):
             raise self.fail("unreachable", "the lift pose is out of reach")
         # straight up in short moves: one joint move runs every motor at its own speed and
         # swings the hand (and the pads under the object) through the table's top
-        yield from move_along(self, np.asarray(grasp.pose, float),
-                              geo.raised(grasp.pose, height), arm, grasp.joints, "lift")
+        lifted = geo.raised(grasp.pose, height)
+        yield from move_along(self, np.asarray(grasp.pose, float), lifted, arm, grasp.joints,
+                              "lift")
+        self.bb.set("lifted", lifted)
         fraction = yield from _holding(self)
         if fraction <= s.empty_fraction:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
@@ -543,17 +553,51 @@ class Lift(Stage):
                             "lifting: re-planning without this grasp")
 
 
+CARRY_RADIUS = 0.30
+"""m: how near the arm's axis the held object is drawn, straight and level, before the
+arm folds home: the fold is one joint move whose motors run at their own speeds, and from
+far out over the table it swings the object down through the table's top."""
+
+
 class Carry(Stage):
-    """Carries the object: the arm folds home; with a base and a place, the base drives
-    to a stance beside the place position."""
+    """Carries the object: drawn level towards the arm (:data:`CARRY_RADIUS`), the arm
+    folds home; with a base and a place, the base drives to a stance beside the place
+    position. The gripper's encoder is read after the fold and after the drive: an object
+    lost on the way fails the task (grasp_slipped) instead of a place of nothing."""
 
     stage = "carry"
-    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R, "map_fix": R}
+    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R, "map_fix": R,
+            "lifted": R, "holding": W}
+
+    def _still_held(self, when: str) -> Script:
+        fraction = yield from _holding(self)
+        if fraction <= self.settings.empty_fraction:
+            self.bb.set("holding", False)
+            raise self.fail("grasp_slipped", f"the object was lost {when} (the gripper "
+                            f"closed to {fraction:.2f} open): it is no longer where the model"
+                            " says; a new pick is needed")
 
     def script(self) -> Script:
         s = self.settings
         task: PickTask = self.bb.get("task")
+        lifted = self.get("lifted")
+        grasp: PlannedGrasp = self.bb.get("grasp")
+        if lifted is not None:
+            arm = arm_in_map(self)
+            at = np.asarray(lifted, float)
+            towards = arm[:2, 3] - at[:2, 3]
+            reach = float(np.linalg.norm(towards))
+            if reach > CARRY_RADIUS + 0.01:
+                near = at.copy()
+                near[:2, 3] += towards / reach * (reach - CARRY_RADIUS)
+                q = geo.solve(at, arm, s.arm_model, grasp.joints)
+                try:
+                    if q is not None:
+                        yield from move_along(self, at, near, arm, q, "draw in for the carry")
+                except StageFailed:
+                    pass  # as far as the arm reaches on the line: fold from there
         yield from move(self, s.home, "carry pose")
+        yield from self._still_held("while the arm folded for the carry")
         if task.place is not None and self.port.has_base():
             if _place_joints(self, task) is not None:
                 self.say("the place is within reach from here", 1.0)
@@ -569,6 +613,7 @@ class Carry(Stage):
             if stance is None:
                 raise self.fail("unreachable", "no stance around the table reaches the place")
             yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
+            yield from self._still_held("during the drive to the place")
 
 
 def _place_at(stage: Stage, task: PickTask) -> np.ndarray:
@@ -648,9 +693,10 @@ class Place(Stage):
 
 
 class GoHome(Stage):
-    """Folds the arm to its home joints."""
+    """Folds the arm to its home joints, the hand drawn up first (`motions.fold_home`)."""
 
     stage = "home"
+    keys = {"pose": R}
 
     def script(self) -> Script:
-        yield from move(self, self.settings.home, "home")
+        yield from fold_home(self, "home")

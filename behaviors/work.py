@@ -81,10 +81,14 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     return np.array(result.cloud.points), np.array(result.cloud.normals)
 
 
-STANCE_DRIFT = (math.radians(4.0), 0.05, 0.05)
+STANCE_DRIFT = (math.radians(1.5), 0.03, 0.03)
 """1σ (rad about the object, m, m) of the base's odometry error between two orbit stances:
 the prior of their alignment (the world's base drifted 7–41 mm and 0.3–3.1° over an
-orbit around the table's corner)."""
+orbit around the table's corner); fits beyond 3σ are refused (a 10° "alignment" matched
+the wrong faces)."""
+VIEW_FIT_TURN, VIEW_FIT_SHIFT = math.radians(10.0), 0.10
+"""rad, m: the largest stance alignment taken from the view fit (its coarse search spans
+±8° and ±10 cm): the base turned 4–5° between stances on some orbits."""
 STANCE_MIN_FITNESS = 0.05
 """Share of a stance's points that must lie within 4 mm of the others' after its
 alignment (stances see different sides: only their common faces overlap)."""
@@ -189,7 +193,9 @@ def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics
                 say(0.25, f"{label}: no view fit ({exc})")
             if reg is not None:
                 shift, turn = motion(reg.transform)
-                if reg.ok and abs(turn) <= 3 * STANCE_DRIFT[0] and shift <= max_shift:
+                # the view fit refuses ambiguous and weak fits itself (never a wrong one in
+                # docs/f3.md §8's trials): only its own search range bounds it
+                if reg.ok and abs(turn) <= VIEW_FIT_TURN and shift <= VIEW_FIT_SHIFT:
                     transform = reg.transform
                     say(0.25, f"{label} aligned by its images: {shift * 1000:.0f} mm, "
                         f"{math.degrees(turn):.1f}° ({reg.message})")
@@ -616,6 +622,26 @@ MAX_RMSE = 0.0025
 from the orbit, and the partial cloud's, ≈ 1 mm)."""
 
 
+PRIOR_GATE = 16.27
+"""χ² (3 degrees of freedom, 99.9 %): a view fit whose planar motion lies farther than
+this from the EKF's prior (Mahalanobis, squared) is refused — a fit at the edge of its
+search range (19 cm, 10°) once put the object down 35 cm from its place."""
+
+
+def within_prior(transform: np.ndarray, prior: np.ndarray, centre: Sequence[float]) -> bool:
+    """Whether the planar fit ``transform`` (4×4, observed → model) is within
+    :data:`PRIOR_GATE` of the zero-mean ``prior`` (3×3 over θ about ``centre``, x, y)."""
+    t = np.asarray(transform, float)
+    c = np.asarray(centre, float)[:2]
+    theta = math.atan2(t[1, 0], t[0, 0])
+    v = np.array([theta, *(t[:2, 3] - c + t[:2, :2] @ c)])
+    try:
+        d2 = float(v @ np.linalg.solve(np.asarray(prior, float), v))
+    except np.linalg.LinAlgError:
+        return False
+    return d2 <= PRIOR_GATE
+
+
 def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
                          points: np.ndarray, normals: np.ndarray, table_z: float,
                          centre: Sequence[float], radius: float, prior: np.ndarray | None,
@@ -623,7 +649,9 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                          ) -> tuple[np.ndarray | None, str, tuple[float, ...] | None,
                                     PlanarFit | None]:
     """Wrist views taken after the drive (BGR images, camera poses in the map as the robot
-    believes it now) → (T, line, seen): the fit T (4×4, observed → model) of their partial
+    believes it now) → (T, line, seen): the fit T (4×4, observed → model) of the model to
+    the views themselves (perception.view_register.register_views, docs/f3.md §8: no
+    feature matching, views far apart count), or when that is refused of their partial
     cloud to the model (docs/f3.md §3: perception.reobserve.partial_cloud,
     perception.register.register), a line saying it, and where the object was seen
     (PartialCloud.object_centre, map m). A grasp planned on the model is reached at
@@ -637,21 +665,56 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
     reason) when the views give no cloud."""
     from grasp import OrientedCloud
     from perception.cloud import Roi
+    from perception.geometry import InputError
     from perception.register import register
     from perception.reobserve import partial_cloud
     from perception.sfm import ReconstructionError
+    from perception.view_register import MAX_VIEWS, register_views
 
+    rgb = [np.ascontiguousarray(im[..., ::-1]) for im in images]
+    model = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
+    view_line = ""
+    if len(rgb) <= MAX_VIEWS:
+        say(0.05, f"fitting the model to {len(images)} views")
+        try:
+            vreg = register_views(rgb, intrinsics, np.asarray(poses, float), model,
+                                  float(table_z))
+        except InputError as exc:
+            vreg, view_line = None, f"view fit: {exc}; "
+        beyond = vreg is not None and vreg.ok and prior is not None and not within_prior(
+            np.asarray(vreg.transform, float), prior, np.asarray(points, float).mean(axis=0))
+        if beyond:
+            t = np.asarray(vreg.transform, float)
+            view_line = (f"view fit refused (beyond the EKF's prior: shift ({t[0, 3] * 1000:.0f},"
+                         f" {t[1, 3] * 1000:.0f}) mm, turn "
+                         f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.1f}°); ")
+        elif vreg is not None and vreg.ok:
+            t = np.asarray(vreg.transform, float)
+            yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
+            seen = tuple(float(v) for v in np.linalg.inv(t)[:3, :3] @ vreg.centre
+                         + np.linalg.inv(t)[:3, 3])
+            return t, (f"model fitted to the views: shift ({t[0, 3] * 1000:.1f}, "
+                       f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}° ({vreg.message})"), seen, \
+                PlanarFit(t, np.asarray(vreg.covariance, float),
+                          np.asarray(vreg.centre, float), float(vreg.fitness), math.nan)
+        elif vreg is not None:
+            view_line = f"view fit refused ({vreg.reason}): {vreg.message}; "
     say(0.1, f"partial cloud from {len(images)} views")
     try:
         part = partial_cloud([np.ascontiguousarray(im[..., ::-1]) for im in images], intrinsics,
                              np.asarray(poses, float),
                              Roi(tuple(float(v) for v in centre), float(radius)), float(table_z))
     except (ReconstructionError, ValueError) as exc:
-        raise Failed("reobserve", f"no partial cloud: {exc}") from None
+        raise Failed("reobserve", f"{view_line}no partial cloud: {exc}") from None
     seen = tuple(float(v) for v in np.asarray(part.object_centre, float))
     say(0.6, f"registering {len(part.cloud)} points to the model")
-    reg = register(part.cloud, OrientedCloud(np.asarray(points, float),
-                                             np.asarray(normals, float)))
+    reg = register(part.cloud, model)
+    if reg.ok and prior is not None and not within_prior(
+            np.asarray(reg.transform, float), prior, np.asarray(points, float).mean(axis=0)):
+        from dataclasses import replace
+
+        reg = replace(reg, ok=False, reason="low_fitness",
+                      message="the fit lies beyond the EKF's prior")
     if reg.ok:
         t = np.asarray(reg.transform, float)
         cov = np.asarray(reg.covariance, float)
@@ -660,7 +723,7 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                    f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°"), seen, PlanarFit(
                        t, cov, np.asarray(reg.centre, float), float(reg.fitness),
                        float(reg.inlier_rmse))
-    refused = f"registration refused ({reg.reason}): {reg.message}"
+    refused = f"{view_line}registration refused ({reg.reason}): {reg.message}"
     if prior is None or reg.reason == "too_few_points":  # a few points slide anywhere
         return None, refused, seen, None
     # the surface seen pins only part of the planar pose, or the free fit slid, tilted or
