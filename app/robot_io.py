@@ -83,10 +83,16 @@ class CapturePending:
         pass  # a capture moves nothing; its answer is ignored
 
 
+POSE_GATE = 16.27
+"""χ² (3 degrees of freedom, 99.9 %): a pose measurement whose innovation exceeds it is
+refused by the EKF (a wrong fit), the estimate kept."""
+
+
 class BaseLink:
     """The base node through hardware.base.client.BaseClient, plus the pose in map: the
     EKF (hardware.base.ekf) started at the configured map pose and predicted with every
-    odometry increment (no landmark updates yet, so map drifts with odom). Odometry
+    odometry increment and corrected by pose measurements (`RobotIO.base_fix`: the pick's
+    fits of the object seen from the base to its model). Odometry
     arrives in Zenoh's thread and is queued; `pump()` (tick thread) feeds the EKF."""
 
     MAX_GOAL = 10.0  # m: the farthest relative goal the daemon ever sends
@@ -245,6 +251,12 @@ class RobotIO:
             return refused("out_of_range", f"base goal {math.hypot(*rel[:2]):.1f} m away is "
                            f"beyond the {BaseLink.MAX_GOAL:g} m the daemon drives at once")
         return BasePending(self.base, rel, timeout)
+
+    def base_fix(self, pose: tuple[float, float, float], covariance: ArrayLike) -> bool:
+        if self.base is None:
+            return False
+        return self.base.ekf.update_pose(np.asarray(pose, float), np.asarray(covariance, float),
+                                         gate=POSE_GATE)
 
     def base_state(self) -> dict[str, Any] | None:
         """The base node's latest state (battery V, motors, stall bits), None without one."""

@@ -36,8 +36,13 @@ def arrived(here: tuple[float, float, float], stance: tuple[float, float, float]
 def drive(stage: Stage, goal: tuple[float, float, float], timeout: float, what: str
            ) -> Script:
     """Drive the base to `goal` (map) in straight lines around the known table
-    (`work.drive_route`); StageFailed drive_failed if a leg does not succeed."""
-    route = drive_route(pose_of(stage), goal, stage.settings.table_footprint)
+    (`work.drive_route`, its clearances grown by 2σ of the EKF's position: the base
+    stands up to centimetres from where it believes); StageFailed drive_failed if a leg
+    does not succeed."""
+    cov = np.asarray(stage.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+    sigma = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2]).max()), 0.0))
+    route = drive_route(pose_of(stage), goal, stage.settings.table_footprint,
+                        uncertainty=2.0 * sigma)
     for i, pose in enumerate(route):
         if len(route) > 1:
             stage.say(f"{what}: leg {i + 1}/{len(route)} to ({pose[0]:.2f}, {pose[1]:.2f})",

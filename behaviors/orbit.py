@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -12,10 +13,19 @@ from . import geometry as geo
 from .motions import arm_in_map, arrived, drive, move, pose_of
 from .orbit_plan import plan_orbit
 from .pending import ProcessJob
+from .settings import table_height
 from .stage import Script, Stage
 from .stances import stance_around
+from .work import place_stance
 
 R, W = Access.READ, Access.WRITE
+
+PLACED = -1
+"""The stance index of views already moved into the first placed stance's frame (the
+model stage fuses them as one)."""
+STANCE_FIX_COVARIANCE = np.diag([0.01 ** 2, 0.01 ** 2, math.radians(1.0) ** 2])
+"""m², rad²: the base pose measurement a stance fit gives the EKF (the fits of the
+simulated robot's orbits were good to 4–13 mm)."""
 
 
 class Orbit(Stage):
@@ -28,7 +38,11 @@ class Orbit(Stage):
     table whose views together see the target from the most sides (`orbit_plan`, in a
     worker: about 10 s of geometry); with a base and no table, on a circle about the
     target `orbit_stances` rad from the bearing the first round started from; without a
-    base, where the arm stands."""
+    base, where the arm stands. With a base and several stances, each stance's views are
+    fitted to those of the stances before as soon as they are taken (`_place`): the fit
+    moves their poses into one frame and corrects the base's estimate, so the odometry's
+    drift between stances (centimetres, degrees) neither splits the model nor carries
+    into the next drives."""
 
     stage = "orbit"
     keys = {"target": R, "pose": R, "pose_cov": R, "orbit_round": W, "orbit_stances": W,
@@ -66,6 +80,53 @@ class Orbit(Stage):
             at = nxt
         return ordered
 
+    def _place(self, k: int, target: np.ndarray, images: list, placed: dict) -> Script:
+        """Stance `k`'s views, just taken, fitted to the stances placed before
+        (`work.place_stance`, in a worker): on a fit, the views' poses are moved into the
+        placed stances' frame (their stance becomes `PLACED`) and the base's estimate is
+        corrected by the same fit (`port.base_fix`), so the next drives start from where
+        the base really is relative to the object and the drift does not pile up. Without
+        a fit the views keep stance `k` (the model stage tries again, or leaves them out)."""
+        s = self.settings
+        mine = [i for i, im in enumerate(images) if im[3] == k]
+        if len(mine) < 3:
+            return
+        self.say(f"stance {k + 1}: placing its views")
+        job = ProcessJob(place_stance,
+                         [np.ascontiguousarray(images[i][1].image[..., ::-1]) for i in mine],
+                         [images[i][0] for i in mine], images[mine[0]][1].intrinsics,
+                         np.stack([images[i][2] for i in mine]), placed.get("points"),
+                         placed.get("normals"), tuple(float(v) for v in target), 0.12,
+                         table_height(s), name="stance")
+        out = yield job
+        if not out.ok:
+            self.say(f"stance {k + 1}: not placed ({out.message})")
+            return
+        t, line, pts, nrm = out.value
+        logging.getLogger("behaviors").info("orbit stance %d: %s", k + 1, line)
+        self.say(f"stance {k + 1}: {line}")
+        if t is None:
+            return
+        for i in mine:
+            name, frame, cam, _ = images[i]
+            images[i] = (name, frame, t @ cam, PLACED)
+        if pts is not None:
+            placed["points"] = pts if "points" not in placed else np.vstack(
+                [placed["points"], pts])
+            placed["normals"] = nrm if "normals" not in placed else np.vstack(
+                [placed["normals"], nrm])
+        if np.allclose(t, np.eye(4)):
+            return
+        here = geo.se2(*pose_of(self))
+        fixed = t @ here
+        pose = (float(fixed[0, 3]), float(fixed[1, 3]),
+                math.atan2(float(fixed[1, 0]), float(fixed[0, 0])))
+        if self.port.base_fix(pose, STANCE_FIX_COVARIANCE):
+            self.say(f"stance {k + 1}: the base's estimate corrected by the fit")
+        else:
+            self.say(f"stance {k + 1}: the base's estimate refused the fit (beyond its "
+                     "covariance): kept")
+
     def script(self) -> Script:
         s = self.settings
         if not self.port.has_camera():
@@ -78,6 +139,7 @@ class Orbit(Stage):
         stances = yield from self._stances(target)
         per_stance = int(math.ceil(s.orbit_views_per_stance * s.more_views ** rnd))
         images: list = []
+        placed: dict[str, np.ndarray] = {}
         yield from move(self, s.home, "home before the orbit")
         for k, stance in enumerate(stances):
             if self.port.has_base() and not arrived(pose_of(self), stance):
@@ -107,6 +169,8 @@ class Orbit(Stage):
                 frame = self.require(shot, "camera_failed", f"image {i + 1}")
                 cam = geo.camera_pose(reached, arm, s.tool_from_camera, s.arm_model)
                 images.append((f"view_{rnd}_{k}_{i:03d}.png", frame, cam, k))
+            if self.port.has_base() and len(stances) > 1:
+                yield from self._place(k, target, images, placed)
         if len(images) < s.min_views:
             raise self.fail("orbit_unreachable", f"only {len(images)} images taken from "
                             f"{len(stances)} stance(s) (at least {s.min_views} needed)")

@@ -97,3 +97,10 @@ class PickSettings:
     # with the poses the robot believed, in the format `python -m perception model` reads),
     # so that a model the robot refused can be rebuilt and studied offline; None: nothing
     record_dir: str | None = None
+
+
+def table_height(settings: PickSettings) -> float | None:
+    """The table top's height in map (m): the known table's, else the configured one."""
+    if settings.table_footprint is not None:
+        return float(settings.table_footprint.center[2])
+    return settings.table

@@ -22,7 +22,7 @@ from .pending import Outcome, ProcessJob
 from .stage import Script, Stage, StageFailed
 from .stances import stance_around, stance_for
 from .task import PickTask
-from .settings import PickSettings
+from .settings import table_height
 from .work import (
     PlannedGrasp,
     StanceSpec,
@@ -84,7 +84,8 @@ class BuildModel(Stage):
     def script(self) -> Script:
         images = self.bb.get("images")
         frame0 = images[0][1]
-        job = ProcessJob(build_cloud, [im[1].image for im in images], [im[0] for im in images],
+        job = ProcessJob(build_cloud, [np.ascontiguousarray(im[1].image[..., ::-1])
+                                       for im in images], [im[0] for im in images],
                          frame0.intrinsics, np.stack([im[2] for im in images]),
                          [im[3] for im in images], tuple(self.bb.get("target")), 0.12,
                          table_height(self.settings), self.settings.model_min_sectors,
@@ -159,13 +160,6 @@ class PlanGrasp(Stage):
         self.say(f"grasp {grasps[0].summary()}", 1.0)
 
 
-def table_height(settings: PickSettings) -> float | None:
-    """The table top's height in map (m): the known table's, else the configured one."""
-    if settings.table_footprint is not None:
-        return float(settings.table_footprint.center[2])
-    return settings.table
-
-
 def task_place(stage: Stage) -> tuple[float, ...] | None:
     """The task's place position (map), or None."""
     task: PickTask | None = stage.get("task")
@@ -178,7 +172,7 @@ class DriveBase(Stage):
     says so and succeeds."""
 
     stage = "drive"
-    keys = {"stance": R, "pose": R}
+    keys = {"stance": R, "pose": R, "pose_cov": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -199,7 +193,7 @@ class DriveToObserve(Stage):
     orbit and the grasp are within the arm's reach; with no base, says so and succeeds."""
 
     stage = "drive"
-    keys = {"target": R, "pose": R}
+    keys = {"target": R, "pose": R, "pose_cov": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -566,8 +560,8 @@ class Carry(Stage):
     lost on the way fails the task (grasp_slipped) instead of a place of nothing."""
 
     stage = "carry"
-    keys = {"task": R, "pose": R, "grasp": R, "target": R, "object_at": R, "map_fix": R,
-            "lifted": R, "holding": W}
+    keys = {"task": R, "pose": R, "pose_cov": R, "grasp": R, "target": R, "object_at": R,
+            "map_fix": R, "lifted": R, "holding": W}
 
     def _still_held(self, when: str) -> Script:
         fraction = yield from _holding(self)

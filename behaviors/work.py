@@ -42,7 +42,7 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
                 poses: np.ndarray, stances: Sequence[int], roi_centre: Sequence[float],
                 roi_radius: float, table_z: float | None, min_sectors: int,
                 record: str | None, say: Progress) -> tuple[np.ndarray, np.ndarray]:
-    """Orbit images with their camera poses (map) and intrinsics
+    """Orbit images (RGB) with their camera poses (map) and intrinsics
     (perception.geometry.CameraIntrinsics) → the object's oriented cloud (points, normals
     in map). ``stances``: per image, the base stance it was taken from; the views of
     several stances are first brought into one frame (:func:`align_stances`; ``table_z``
@@ -89,12 +89,133 @@ the wrong faces)."""
 VIEW_FIT_TURN, VIEW_FIT_SHIFT = math.radians(10.0), 0.10
 """rad, m: the largest stance alignment taken from the view fit (its coarse search spans
 ±8° and ±10 cm): the base turned 4–5° between stances on some orbits."""
+VIEW_FIT_POINTS = 3
+"""How many times the view fit's default model points a stance fit uses: a stance
+across the table sees only the top of what the stances before modelled, and with the
+default 600 points it saw too few of them (19-118) to be trusted."""
 STANCE_MIN_FITNESS = 0.05
 """Share of a stance's points that must lie within 4 mm of the others' after its
 alignment (stances see different sides: only their common faces overlap)."""
 STANCE_MAX_RMSE = 0.0012
 """m: the largest point-to-plane RMS of an accepted stance alignment (right ones gave
 0.4–1.0 mm on the simulated robot's orbits, a stance turned 40° fitted to 1.4 mm)."""
+
+
+def stance_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
+                 poses: np.ndarray, roi_centre: Sequence[float], roi_radius: float
+                 ) -> tuple[np.ndarray, np.ndarray] | str:
+    """One stance's own partial model (points, normals in the map as believed there): SfM
+    with the believed poses and no coverage rule; a line saying why when there is none."""
+    from perception.cloud import Roi
+    from perception.pipeline import PipelineOptions, build_model
+    from perception.sfm import ReconstructionError
+
+    loose = PipelineOptions(min_sectors=1, min_coverage=0.0, min_object_points=100)
+    roi = Roi(tuple(float(v) for v in roi_centre), float(roi_radius))
+    try:
+        r = build_model(list(images), list(names), intrinsics, np.asarray(poses, float), roi,
+                        loose)
+    except ReconstructionError as exc:
+        return str(exc)
+    return np.array(r.cloud.points), np.array(r.cloud.normals)
+
+
+def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
+               own: tuple[np.ndarray, np.ndarray] | None, placed: tuple[np.ndarray, np.ndarray],
+               roi_centre: Sequence[float], table_z: float | None
+               ) -> tuple[np.ndarray | None, str]:
+    """The planar fit (4×4, the stance's believed map → the placed stances' map) that
+    brings one stance onto the stances placed before it, or None, and a line saying it.
+
+    First :func:`planar_fit` of the stance's own points (``own``) to the placed ones
+    (normals must agree; prior :data:`STANCE_DRIFT`, trusted with
+    :data:`STANCE_MIN_FITNESS`, :data:`STANCE_MAX_RMSE` and within 3σ); where that is not
+    trustworthy (too little common surface: stances on opposite sides of a box share only
+    its top, which pins no horizontal motion) the photo-consistency of the placed model in
+    the stance's own images (:func:`perception.view_register.register_views`, which the
+    texture of the shared top pins; within :data:`VIEW_FIT_TURN` / :data:`VIEW_FIT_SHIFT`).
+    """
+    from grasp.cloud import OrientedCloud
+    from perception.geometry import InputError
+    from perception.view_register import MAX_VIEWS, ViewRegistrationOptions, register_views
+
+    base = ViewRegistrationOptions()
+    view_options = ViewRegistrationOptions(
+        coarse_points=base.coarse_points * VIEW_FIT_POINTS,
+        fine_points=base.fine_points * VIEW_FIT_POINTS)
+    centre = np.asarray(roi_centre, float)
+    pts, nrm = placed
+
+    def motion(t: np.ndarray) -> tuple[float, float]:
+        """(m, rad): how far the fit moves the object's centre, and its turn."""
+        moved = t[:2, :2] @ centre[:2] + t[:2, 3] - centre[:2]
+        return float(np.linalg.norm(moved)), math.atan2(t[1, 0], t[0, 0])
+
+    lines = []
+    if own is not None:
+        fit = planar_fit(own[0], pts, nrm, np.diag(np.square(STANCE_DRIFT)), roi_centre,
+                         observed_normals=own[1])
+        shift, turn = motion(fit.transform)
+        if (fit.fitness >= STANCE_MIN_FITNESS and fit.rmse <= STANCE_MAX_RMSE
+                and abs(turn) < 3 * STANCE_DRIFT[0] - 1e-6
+                and shift <= 3 * math.hypot(*STANCE_DRIFT[1:])):
+            return fit.transform, (f"aligned by its surface: {shift * 1000:.0f} mm, "
+                                   f"{math.degrees(turn):.1f}° (fitness {fit.fitness:.2f}, "
+                                   f"rmse {fit.rmse * 1000:.1f} mm)")
+        sig = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
+        lines.append(f"its surface does not pin it (fitness {fit.fitness:.2f}, rmse "
+                     f"{fit.rmse * 1000:.1f} mm, {shift * 1000:.0f} mm, "
+                     f"{math.degrees(turn):.1f}°; 1σ {math.degrees(sig[0]):.2f}°, "
+                     f"{sig[1] * 1000:.1f} × {sig[2] * 1000:.1f} mm)")
+    if table_z is not None:
+        try:
+            reg = register_views(list(images)[:MAX_VIEWS], intrinsics,
+                                 np.asarray(poses, float)[:MAX_VIEWS], OrientedCloud(pts, nrm),
+                                 float(table_z), view_options)
+        except InputError as exc:
+            lines.append(f"no view fit ({exc})")
+        else:
+            shift, turn = motion(reg.transform)
+            # the view fit refuses ambiguous and weak fits itself (never a wrong one in
+            # docs/f3.md §8's trials): its own search range bounds it
+            if reg.ok and abs(turn) <= VIEW_FIT_TURN and shift <= VIEW_FIT_SHIFT:
+                return np.asarray(reg.transform, float), (
+                    f"aligned by its images: {shift * 1000:.0f} mm, {math.degrees(turn):.1f}° "
+                    f"({reg.message})")
+            lines.append(f"not aligned by its images either ({reg.reason or 'too far'}: "
+                         f"{reg.message})")
+    return None, "; ".join(lines) or "nothing to align it by"
+
+
+def place_stance(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
+                 poses: np.ndarray, placed_points: np.ndarray | None,
+                 placed_normals: np.ndarray | None, roi_centre: Sequence[float],
+                 roi_radius: float, table_z: float | None, say: Progress
+                 ) -> tuple[np.ndarray | None, str, np.ndarray | None, np.ndarray | None]:
+    """One orbit stance's views, just taken (RGB images, the poses believed there) → (T,
+    line, points, normals): the fit T (4×4, believed map → the placed stances' map, or
+    None) of its own partial model to the stances placed before (none: the first stance
+    is the reference, T the identity), a line saying it, and its own points and normals
+    moved by T (None without a model of its own; with T None they stay as believed). The
+    orbit moves the stance's poses and corrects the base's estimate by T (docs/app.md
+    "Orbit"), so the drift does not pile up over the stances."""
+    say(0.1, f"own model of {len(images)} views")
+    own = stance_cloud(images, names, intrinsics, poses, roi_centre, roi_radius)
+    cloud = None if isinstance(own, str) else own
+    if placed_points is None or not len(placed_points):
+        if cloud is None:
+            return None, f"no model of its own ({own})", None, None
+        return np.eye(4), f"reference stance ({len(cloud[0])} points)", cloud[0], cloud[1]
+    say(0.6, "fitting it to the stances before")
+    t, line = fit_stance(images, intrinsics, poses, cloud,
+                         (np.asarray(placed_points, float), np.asarray(placed_normals, float)),
+                         roi_centre, table_z)
+    if cloud is None:
+        line = f"no model of its own ({own}); {line}"
+        return t, line, None, None
+    if t is None:
+        return None, line, cloud[0], cloud[1]
+    return t, line, cloud[0] @ t[:3, :3].T + t[:3, 3], cloud[1] @ t[:3, :3].T
 
 
 def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
@@ -108,100 +229,43 @@ def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics
     forward kinematics, millimetre-exact), but between stances the base's odometry
     drifts by centimetres; fused as they are, the stances' surfaces land side by side
     and the model is refused or planned wrong. Each stance's views give a partial model
-    of their own (SfM with the believed poses, no coverage rule); the stance with the
-    most points is the reference; the others, nearest in orbit order first, are fitted
-    to the union of those already placed — a turn about z and a horizontal shift, what a
-    base error does — first by :func:`planar_fit` of their points (normals must agree;
-    prior :data:`STANCE_DRIFT`), and where that is not trustworthy (too little common
-    surface: stances on opposite sides of a box share only its top, which pins no
-    horizontal motion) by the photo-consistency of the placed model in the stance's own
-    images (:func:`perception.view_register.register_views`, which the texture of the
-    shared top pins). The stance's poses are moved by the fit. A stance neither fit
-    trusts (:data:`STANCE_MIN_FITNESS`, :data:`STANCE_MAX_RMSE`, a turn or shift beyond
-    3σ of :data:`STANCE_DRIFT`, a refused view fit) is left out (``keep`` False for its
-    views) when the others still hold half the views; else it stays unaligned. Frames:
-    map as the robot believes it at the reference stance; ``table_z``: the table top (m,
+    of their own (:func:`stance_cloud`); the stance with the most points is the
+    reference; the others, nearest in orbit order first, are fitted to the union of
+    those already placed (:func:`fit_stance`) and their poses moved by the fit. A stance
+    no fit trusts is left out (``keep`` False for its views) when the others still hold
+    half the views; else it stays unaligned. The orbit already aligns its stances as it
+    goes (:func:`place_stance`); this is for the stances it could not align. Frames: map
+    as the robot believes it at the reference stance; ``table_z``: the table top (m,
     map; None: no view fit)."""
-    from grasp.cloud import OrientedCloud
-    from perception.cloud import Roi
-    from perception.geometry import InputError
-    from perception.pipeline import PipelineOptions, build_model
-    from perception.sfm import ReconstructionError
-    from perception.view_register import MAX_VIEWS, register_views
-
     ids = np.asarray(stances)
     out = np.array(poses, float)
     keep = np.ones(len(ids), bool)
-    loose = PipelineOptions(min_sectors=1, min_coverage=0.0, min_object_points=100)
-    roi = Roi(tuple(float(v) for v in roi_centre), float(roi_radius))
-    centre = np.asarray(roi_centre, float)
     clouds: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     groups = [int(g) for g in dict.fromkeys(ids.tolist())]
     for n, g in enumerate(groups):
         idx = np.flatnonzero(ids == g)
         say(0.02 + 0.2 * n / len(groups), f"stance {n + 1}/{len(groups)}: its own model "
             f"({len(idx)} views)")
-        try:
-            r = build_model([images[i] for i in idx], [names[i] for i in idx], intrinsics,
-                            out[idx], roi, loose)
-            clouds[g] = (np.array(r.cloud.points), np.array(r.cloud.normals))
-        except ReconstructionError as exc:
+        own = stance_cloud([images[i] for i in idx], [names[i] for i in idx], intrinsics,
+                           out[idx], roi_centre, roi_radius)
+        if isinstance(own, str):
             say(0.02 + 0.2 * (n + 1) / len(groups), f"stance {n + 1}: no model of its own "
-                f"({exc})")
+                f"({own})")
+        else:
+            clouds[g] = own
     if not clouds:
         return out, keep
     ref = max(clouds, key=lambda g: len(clouds[g][0]))
     pts, nrm = clouds[ref]
     order = sorted((g for g in groups if g != ref),
                    key=lambda g: (abs(groups.index(g) - groups.index(ref)), groups.index(g)))
-    prior = np.diag(np.square(STANCE_DRIFT))
-    max_shift = 3 * math.hypot(*STANCE_DRIFT[1:])
-
-    def motion(t: np.ndarray) -> tuple[float, float]:
-        """(m, rad): how far the fit moves the object's centre, and its turn."""
-        moved = t[:2, :2] @ centre[:2] + t[:2, 3] - centre[:2]
-        return float(np.linalg.norm(moved)), math.atan2(t[1, 0], t[0, 0])
-
     failed = []
     for g in order:
         idx = np.flatnonzero(ids == g)
         label = f"stance {groups.index(g) + 1}"
-        transform = None
-        if g in clouds:
-            fit = planar_fit(clouds[g][0], pts, nrm, prior, roi_centre,
-                             observed_normals=clouds[g][1])
-            shift, turn = motion(fit.transform)
-            if (fit.fitness >= STANCE_MIN_FITNESS and fit.rmse <= STANCE_MAX_RMSE
-                    and abs(turn) < 3 * STANCE_DRIFT[0] - 1e-6 and shift <= max_shift):
-                transform = fit.transform
-                say(0.25, f"{label} aligned by its surface: {shift * 1000:.0f} mm, "
-                    f"{math.degrees(turn):.1f}° (fitness {fit.fitness:.2f}, rmse "
-                    f"{fit.rmse * 1000:.1f} mm)")
-            else:
-                sig = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
-                say(0.25, f"{label}: its surface does not pin it (fitness {fit.fitness:.2f},"
-                    f" rmse {fit.rmse * 1000:.1f} mm, {shift * 1000:.0f} mm, "
-                    f"{math.degrees(turn):.1f}°; 1σ {math.degrees(sig[0]):.2f}°, "
-                    f"{sig[1] * 1000:.1f} × {sig[2] * 1000:.1f} mm)")
-        if transform is None and table_z is not None:
-            use = idx[:MAX_VIEWS]
-            try:
-                reg = register_views([images[i] for i in use], intrinsics, out[use],
-                                     OrientedCloud(pts, nrm), float(table_z))
-            except InputError as exc:
-                reg = None
-                say(0.25, f"{label}: no view fit ({exc})")
-            if reg is not None:
-                shift, turn = motion(reg.transform)
-                # the view fit refuses ambiguous and weak fits itself (never a wrong one in
-                # docs/f3.md §8's trials): only its own search range bounds it
-                if reg.ok and abs(turn) <= VIEW_FIT_TURN and shift <= VIEW_FIT_SHIFT:
-                    transform = reg.transform
-                    say(0.25, f"{label} aligned by its images: {shift * 1000:.0f} mm, "
-                        f"{math.degrees(turn):.1f}° ({reg.message})")
-                else:
-                    say(0.25, f"{label}: not aligned by its images either "
-                        f"({reg.reason or 'too far'}: {reg.message})")
+        transform, line = fit_stance([images[i] for i in idx], intrinsics, out[idx],
+                                     clouds.get(g), (pts, nrm), roi_centre, table_z)
+        say(0.25, f"{label} {line}" if transform is not None else f"{label}: {line}")
         if transform is None:
             failed.append(g)
             continue
@@ -361,23 +425,48 @@ def drive_clear(start: Sequence[float], goal: Sequence[float], table: TableSpec,
 
 
 def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec | None,
-                radius: float = BASE_SWEEP + DRIVE_MARGIN, margin: float = 0.08
-                ) -> list[tuple[float, float, float]]:
+                radius: float = BASE_SWEEP + DRIVE_MARGIN, margin: float = 0.08,
+                uncertainty: float = 0.0) -> list[tuple[float, float, float]]:
     """The poses (map) the base drives to in turn, in straight legs, to reach `goal`
     from `start` around the table: the goal alone when the leg is clear
     (`drive_clear`), else via the corner of the table's footprint grown by `radius` +
-    `margin` that clears both legs (the goal alone when none does)."""
+    `margin` that clears both legs (the goal alone when none does). `uncertainty` (m):
+    how far the base may really stand from where it believes (e.g. 2σ of the EKF's
+    position): the clearance along the legs and at the corners turned at grows by it;
+    the start (where the base stands) and the goal (chosen beside the table on purpose)
+    keep theirs."""
     goal = tuple(float(v) for v in goal)
-    if table is None or drive_clear(start, goal, table):
+    u = max(float(uncertainty), 0.0)
+
+    def clear(a: Sequence[float], b: Sequence[float], via: Sequence[float] | None) -> bool:
+        if not drive_clear(a, b, table):
+            return False
+        if not u:
+            return True
+        # the leg's middle (its ends' discs are the start's, the goal's or the corner's)
+        n = np.asarray(b[:2], float) - np.asarray(a[:2], float)
+        length = float(np.linalg.norm(n))
+        trim = min(BASE_SWEEP / max(length, 1e-9), 0.5)
+        p = np.asarray(a[:2], float) + trim * n
+        q = np.asarray(b[:2], float) - trim * n
+        return (drive_clear((*p, 0.0), (*q, 0.0), table, sweep=0.0,
+                            side=BASE_HALF_WIDTH + 2 * DRIVE_MARGIN + u)
+                and (via is None or drive_clear(via, via, table,
+                                                sweep=BASE_SWEEP + DRIVE_MARGIN + u)))
+
+    if table is None or clear(start, goal, None):
         return [goal]  # type: ignore[list-item]
     cx, cy = table.center[0], table.center[1]
-    hx, hy = table.size[0] / 2 + radius + margin, table.size[1] / 2 + radius + margin
+    hx = table.size[0] / 2 + radius + margin + u
+    hy = table.size[1] / 2 + radius + margin + u
     corners = [(cx + sx * hx, cy + sy * hy) for sx in (-1, 1) for sy in (-1, 1)]
     corners.sort(key=lambda c: math.dist(c, start[:2]) + math.dist(c, goal[:2]))
     for c in corners:
         via = (c[0], c[1], math.atan2(goal[1] - c[1], goal[0] - c[0]))
-        if drive_clear(start, via, table) and drive_clear(via, goal, table):
+        if clear(start, via, via) and clear(via, goal, None):
             return [via, goal]  # type: ignore[list-item]
+    if u:  # no route with the uncertainty's room: the one without
+        return drive_route(start, goal, table, radius, margin)
     return [goal]  # type: ignore[list-item]
 
 

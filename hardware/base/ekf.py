@@ -154,6 +154,33 @@ class BasePoseEKF:
         kf.P = (kf.P + kf.P.T) / 2
         return True
 
+    def update_pose(self, measured: ArrayLike, R: ArrayLike, gate: float | None = None
+                    ) -> bool:
+        """Correct with a direct measurement of the base's pose (x, y, theta) in map and
+        its covariance R (3 × 3, m², rad²): e.g. the pose that brings the object seen from
+        here onto its model, where the object's model is the map's landmark. `gate` and
+        `last_nis` as :meth:`update_landmark`."""
+        z = _vector(measured, "measured").reshape(3, 1)
+        R = _covariance(R, "R")
+        kf = self._kf
+        y = _residual(z, kf.x)
+        S = kf.P + R
+        self.last_nis = float((y.T @ np.linalg.solve(S, y))[0, 0])
+        if gate is not None and self.last_nis > gate:
+            return False
+        kf.update(z, _identity_H, _identity_h, R, residual=_residual)
+        kf.x[2, 0] = wrap_angle(float(kf.x[2, 0]))
+        kf.P = (kf.P + kf.P.T) / 2
+        return True
+
+
+def _identity_H(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.eye(3)
+
+
+def _identity_h(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return x
+
 
 def propagate_covariance(
     P0: ArrayLike, poses: ArrayLike, noise: MotionNoise

@@ -62,6 +62,23 @@ def test_landmark_gate_rejects_an_outlier() -> None:
     assert ekf.update_landmark(right, landmark, np.eye(3) * 1e-6, gate=16.27) is True
 
 
+def test_a_pose_measurement_weighs_by_the_two_covariances() -> None:
+    ekf = BasePoseEKF((1.0, 0.0, 0.0), np.diag([4e-4, 4e-4, 1e-4]))
+    assert ekf.update_pose((1.04, -0.02, 0.01), np.diag([4e-4, 4e-4, 1e-4]), gate=16.27)
+    # equal covariances: half way, and the covariance halves
+    assert np.allclose(ekf.mean, (1.02, -0.01, 0.005))
+    assert np.allclose(np.diag(ekf.covariance), (2e-4, 2e-4, 5e-5))
+
+
+def test_a_pose_measurement_beyond_the_gate_is_refused_and_the_heading_wraps() -> None:
+    ekf = BasePoseEKF((1.0, 0.0, math.pi - 0.01), np.diag([1e-4, 1e-4, 1e-4]))
+    assert ekf.update_pose((1.3, 0.0, math.pi - 0.01), np.eye(3) * 1e-4, gate=16.27) is False
+    assert np.allclose(ekf.mean, (1.0, 0.0, math.pi - 0.01)) and ekf.last_nis > 16.27
+    # -π + 0.01 is 0.02 rad from π - 0.01, not 2π - 0.02
+    assert ekf.update_pose((1.0, 0.0, -math.pi + 0.01), np.eye(3) * 1e-4, gate=16.27)
+    assert abs(math.remainder(ekf.mean[2] - math.pi, 2 * math.pi)) < 1e-9
+
+
 def test_landmark_heading_residual_wraps() -> None:
     truth = (0.0, 0.0, math.pi - 0.01)
     ekf = BasePoseEKF((0.0, 0.0, -math.pi + 0.01), np.diag([1e-4, 1e-4, 1e-2]))

@@ -4,7 +4,10 @@ around the table."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 
 from behaviors import geometry as geo
 from behaviors.settings import PickSettings
@@ -46,6 +49,18 @@ def test_drives_go_around_the_table() -> None:
     assert len(route) == 2 and route[-1] == goal
     assert drive_clear(start, route[0], TABLE) and drive_clear(route[0], goal, TABLE)
     assert drive_route((0.0, 0.0, 0.0), (0.37, -0.115, 0.0), TABLE) == [(0.37, -0.115, 0.0)]
+
+
+def test_an_uncertain_base_pose_widens_the_route_but_not_its_goal() -> None:
+    start, goal = (0.37, -0.115, 0.0), (1.0, -0.73, 1.57)  # round the corner leg
+    sure = drive_route(start, goal, TABLE)
+    unsure = drive_route(start, goal, TABLE, uncertainty=0.06)
+    assert len(sure) == len(unsure) == 2 and unsure[-1] == sure[-1] == goal
+    # the corner 6 cm farther out on both axes
+    assert abs(unsure[0][0] - sure[0][0]) == pytest.approx(0.06)
+    assert abs(unsure[0][1]) - abs(sure[0][1]) == pytest.approx(0.06)
+    for a, b in zip([start, *unsure[:-1]], unsure, strict=True):
+        assert drive_clear(a, b, TABLE)
 
 
 def test_a_move_with_motors_started_one_after_another() -> None:
