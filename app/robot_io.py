@@ -88,6 +88,15 @@ POSE_GATE = 16.27
 refused by the EKF (a wrong fit), the estimate kept."""
 
 
+def _odom_pose(msg: dict[str, Any]) -> tuple[float, float, float] | None:
+    """The odometry pose (x, y, θ in odom) a message carries, or None."""
+    try:
+        pose = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+    return pose if all(math.isfinite(v) for v in pose) else None
+
+
 class BaseLink:
     """The base node through hardware.base.client.BaseClient, plus the pose in map: the
     EKF (hardware.base.ekf) started at the configured map pose and predicted with every
@@ -106,18 +115,33 @@ class BaseLink:
         self.ekf = BasePoseEKF(np.asarray(start, float), np.diag([1e-4, 1e-4, 1e-4]))
         self._inbox: deque[dict[str, Any]] = deque(maxlen=1000)
         self._last: tuple[dict[str, Any], float] | None = None
+        self.lost = 0  # odometry messages that never arrived (their motion is not lost)
         self.client.on_odom(self._on_odom)
 
     def _on_odom(self, msg: dict[str, Any]) -> None:
         self._inbox.append(msg)
 
     def pump(self) -> None:
-        """Feed the queued odometry increments to the EKF (tick thread)."""
+        """Feed the queued odometry increments to the EKF (tick thread). The increment is
+        taken between the odometry poses of consecutive messages received, not from each
+        message's own `delta`: a message lost on the way (Zenoh drops puts under
+        congestion) would otherwise lose its motion for good."""
+        from hardware.base.geometry import relative
+
         while self._inbox:
             msg = self._inbox.popleft()
-            delta = msg.get("delta")
-            if isinstance(delta, list) and len(delta) == 3 and self._last is not None:
-                self.ekf.predict(np.asarray(delta, float))
+            pose = _odom_pose(msg)
+            last = None if self._last is None else _odom_pose(self._last[0])
+            if self._last is not None:
+                if pose is not None and last is not None:
+                    self.ekf.predict(np.asarray(relative(last, pose), float))
+                else:
+                    delta = msg.get("delta")
+                    if isinstance(delta, list) and len(delta) == 3:
+                        self.ekf.predict(np.asarray(delta, float))
+                seq, before = msg.get("seq"), self._last[0].get("seq")
+                if isinstance(seq, int) and isinstance(before, int) and seq > before + 1:
+                    self.lost += seq - before - 1
             self._last = (msg, time.monotonic())
 
     def odom(self) -> tuple[dict[str, Any] | None, float]:

@@ -16,16 +16,13 @@ from .pending import ProcessJob
 from .settings import table_height
 from .stage import Script, Stage
 from .stances import stance_around
-from .work import place_stance
+from .work import base_fix_covariance, place_stance
 
 R, W = Access.READ, Access.WRITE
 
 PLACED = -1
 """The stance index of views already moved into the first placed stance's frame (the
 model stage fuses them as one)."""
-STANCE_FIX_COVARIANCE = np.diag([0.01 ** 2, 0.01 ** 2, math.radians(1.0) ** 2])
-"""m², rad²: the base pose measurement a stance fit gives the EKF (the fits of the
-simulated robot's orbits were good to 4–13 mm)."""
 
 
 class Orbit(Stage):
@@ -102,7 +99,7 @@ class Orbit(Stage):
         if not out.ok:
             self.say(f"stance {k + 1}: not placed ({out.message})")
             return
-        t, line, pts, nrm = out.value
+        t, line, pts, nrm, cov = out.value
         logging.getLogger("behaviors").info("orbit stance %d: %s", k + 1, line)
         self.say(f"stance {k + 1}: {line}")
         if t is None:
@@ -121,7 +118,7 @@ class Orbit(Stage):
         fixed = t @ here
         pose = (float(fixed[0, 3]), float(fixed[1, 3]),
                 math.atan2(float(fixed[1, 0]), float(fixed[0, 0])))
-        if self.port.base_fix(pose, STANCE_FIX_COVARIANCE):
+        if self.port.base_fix(pose, base_fix_covariance(cov, pose, target)):
             self.say(f"stance {k + 1}: the base's estimate corrected by the fit")
         else:
             self.say(f"stance {k + 1}: the base's estimate refused the fit (beyond its "

@@ -70,14 +70,10 @@ class PickSettings:
     planner_top: int = 10
     model_sigma: float = 0.003  # m, 1σ of the model's position in map (F3's model error)
     table_footprint: object = None  # behaviors.work.TableSpec of the known table, or None
-    correct_views: int = 6  # wrist views for the re-correction after the drive
-    correct_distance: float = 0.22  # m from the model centre (docs/perception.md)
-    correct_elevation: float = 0.698  # rad (40°) above the horizontal
-    # rad of azimuth over all views: the reobservation was measured with 100°, but from one
-    # stance the 5-DOF arm's camera sees the object only from about ±30° of its bearing
-    # (with the object up to `correct_off_axis` off the optical axis)
-    correct_spread: float = 1.047
-    correct_off_axis: float = 0.35  # rad (20°): the object that far off the image centre
+    # wrist views for the re-correction after the drive, chosen as the orbit's views of one
+    # stance (orbit_min_distance … orbit_distance): their own model placed the orbit's
+    # stances, where the re-observation's close pattern was refused as not covered
+    correct_views: int = 8
     correct_roi: float = 0.15  # m: object + base error
     # m: the pads' expected error along the closing axis after the drive, with a registered
     # view fit / without (about 1σ of the base's stop error after a 1–2 m drive along one

@@ -217,9 +217,9 @@ class Correct(Stage):
     approach plane there and re-checked (`grasp.recheck.recheck_grasp`, docs/f3.md §3:
     a tilt on the pads or a turn about the closing axis). When it no longer fits or has
     no IK solution: `unreachable` (the tree re-plans from here). Before that, wrist RGB
-    views of the model from here (`_wrist_pattern`: the arm's reachable, clear views
-    nearest `correct_views` directions over `correct_spread` of azimuth) are fitted to the
-    model (`perception.view_register`), or when that fit is refused give a partial cloud
+    views of the model from here (`correct_views` of the arm's reachable, clear views, as
+    the orbit takes them from a stance) are fitted to the model (their own partial model's
+    surface, else `perception.view_register`), or when that is refused give a partial cloud
     (`perception.reobserve`) registered to the model (`perception.register`), with one
     second look aimed where the object was seen when the fit is refused; a
     refused fit keeps the planned grasp and says why. The grasp's width plus twice the
@@ -323,13 +323,10 @@ class Correct(Stage):
         s = self.settings
         points, normals = self.bb.get("cloud")
         arm = arm_in_map(self)
-        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model, 400,
-                                   (s.correct_distance - 0.06, s.correct_distance + 0.06),
-                                   max_off_axis=s.correct_off_axis,
+        views = geo.views_in_reach(centre, arm, s.tool_from_camera, s.arm_model,
+                                   s.correct_views, (s.orbit_min_distance, s.orbit_distance),
                                    floor=float(centre[2]) + s.orbit_floor,
                                    table=s.table_footprint, path_from=s.home)
-        views = _wrist_pattern(views, centre, arm, s.correct_views, s.correct_elevation,
-                               s.correct_spread)
         logging.getLogger("behaviors").info("correct: %d views at %s", len(views),
                                             np.round(centre, 3).tolist())
         if len(views) < 3:
@@ -380,35 +377,6 @@ def grasp_span(pose: np.ndarray, cloud: tuple[np.ndarray, np.ndarray] | None,
         return planned
     x = local[inside, 0]
     return float(min(planned, np.percentile(x, 99.5) - np.percentile(x, 0.5)))
-
-
-def _wrist_pattern(views: list, centre: np.ndarray, arm: np.ndarray, count: int,
-                   elevation: float, spread: float, tolerance: float = math.radians(10.0)
-                   ) -> list:
-    """Of `views` (the arm's reachable, clear views of `centre`), the ones nearest the
-    re-observation's measured pattern (docs/perception.md): `count` directions spread over
-    `spread` rad of azimuth about the arm's side of `centre` at `elevation` rad, each
-    view within `tolerance` rad of its direction; in azimuth order (neighbours ≈ spread /
-    (count − 1) apart: the matching needs neighbouring views about 20° apart)."""
-    if not views:
-        return []
-    toward = math.atan2(arm[1, 3] - centre[1], arm[0, 3] - centre[0])
-    az = toward + np.linspace(-spread / 2, spread / 2, count)
-    want = np.column_stack([np.cos(elevation) * np.cos(az), np.cos(elevation) * np.sin(az),
-                            np.full(count, math.sin(elevation))])
-    have = np.array([v.camera_in_map[:3, 3] - centre for v in views])
-    have /= np.linalg.norm(have, axis=1, keepdims=True)
-    ang = np.arccos(np.clip(want @ have.T, -1.0, 1.0))
-    pick, used = [], set()
-    for k in range(count):
-        for j in np.argsort(ang[k]):
-            if ang[k, j] > tolerance:
-                break
-            if int(j) not in used:
-                used.add(int(j))
-                pick.append(views[int(j)])
-                break
-    return pick
 
 
 class Approach(Stage):

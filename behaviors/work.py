@@ -46,7 +46,8 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     (perception.geometry.CameraIntrinsics) → the object's oriented cloud (points, normals
     in map). ``stances``: per image, the base stance it was taken from; the views of
     several stances are first brought into one frame (:func:`align_stances`; ``table_z``
-    the table top's height in map, m, or None).
+    the table top's height in map, m, or None). With ``table_z`` the sides no view saw
+    are completed below the top's edges (:func:`perception.complete.complete_by_extrusion`).
     Failed("model_failed", reason) when the images cannot give one. ``record``: a
     directory that gets the images, CAMERA.json and POSES.json first (PickSettings
     record_dir)."""
@@ -77,15 +78,24 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
                              progress=progress)
     except ReconstructionError as exc:
         raise Failed("model_failed", str(exc)) from None
-    say(1.0, f"model of {len(result.cloud)} oriented points")
-    return np.array(result.cloud.points), np.array(result.cloud.normals)
+    points, normals = np.array(result.cloud.points), np.array(result.cloud.normals)
+    if table_z is not None:
+        from perception.complete import complete_by_extrusion
+
+        done = complete_by_extrusion(points, normals, float(table_z))
+        points, normals = done.points, done.normals
+        if done.added:
+            say(0.97, f"completed {done.added} points below the top's unseen edges")
+    say(1.0, f"model of {len(points)} oriented points")
+    return points, normals
 
 
-STANCE_DRIFT = (math.radians(1.5), 0.03, 0.03)
-"""1σ (rad about the object, m, m) of the base's odometry error between two orbit stances:
-the prior of their alignment (the world's base drifted 7–41 mm and 0.3–3.1° over an
-orbit around the table's corner); fits beyond 3σ are refused (a 10° "alignment" matched
-the wrong faces)."""
+STANCE_DRIFT = (math.radians(1.5), 0.02, 0.02)
+"""1σ (rad about the object, m, m) of the base's odometry error between a stance and the
+ones placed before it, the prior of their alignment: the orbit corrects the base at each
+stance, so a stance carries the drift of one drive around the table (the world's base
+drifted 10–45 mm and up to 6° on one); fits beyond 3σ are refused (a 10° or 9 cm
+"alignment" matched the wrong faces of a symmetric object)."""
 VIEW_FIT_TURN, VIEW_FIT_SHIFT = math.radians(10.0), 0.10
 """rad, m: the largest stance alignment taken from the view fit (its coarse search spans
 ±8° and ±10 cm): the base turned 4–5° between stances on some orbits."""
@@ -93,6 +103,25 @@ VIEW_FIT_POINTS = 3
 """How many times the view fit's default model points a stance fit uses: a stance
 across the table sees only the top of what the stances before modelled, and with the
 default 600 points it saw too few of them (19-118) to be trusted."""
+
+
+def view_fit_options() -> Any:
+    """perception.view_register's options with :data:`VIEW_FIT_POINTS` times its model
+    points (the stance fits and the re-correction)."""
+    from perception.view_register import ViewRegistrationOptions
+
+    base = ViewRegistrationOptions()
+    return ViewRegistrationOptions(coarse_points=base.coarse_points * VIEW_FIT_POINTS,
+                                   fine_points=base.fine_points * VIEW_FIT_POINTS)
+
+
+STANCE_MIN_VIEWS = 8
+"""Fewest views the aligned stances must hold for the unaligned ones to be left out."""
+FIT_INFLATION = 4.0
+"""How much the planar fits' covariances are widened before the EKF takes them (their
+point-to-plane residuals are not independent)."""
+FIX_FLOOR = (0.005, 0.005, math.radians(0.5))
+"""m, m, rad: the least 1σ of a base pose measured by a fit of the object."""
 STANCE_MIN_FITNESS = 0.05
 """Share of a stance's points that must lie within 4 mm of the others' after its
 alignment (stances see different sides: only their common faces overlap)."""
@@ -123,9 +152,10 @@ def stance_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics:
 def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
                own: tuple[np.ndarray, np.ndarray] | None, placed: tuple[np.ndarray, np.ndarray],
                roi_centre: Sequence[float], table_z: float | None
-               ) -> tuple[np.ndarray | None, str]:
+               ) -> tuple[np.ndarray | None, str, np.ndarray | None]:
     """The planar fit (4×4, the stance's believed map → the placed stances' map) that
-    brings one stance onto the stances placed before it, or None, and a line saying it.
+    brings one stance onto the stances placed before it, or None, a line saying it, and
+    the fit's covariance (3×3 over θ about ``roi_centre``, x, y; rad², m²) or None.
 
     First :func:`planar_fit` of the stance's own points (``own``) to the placed ones
     (normals must agree; prior :data:`STANCE_DRIFT`, trusted with
@@ -137,12 +167,8 @@ def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
     """
     from grasp.cloud import OrientedCloud
     from perception.geometry import InputError
-    from perception.view_register import MAX_VIEWS, ViewRegistrationOptions, register_views
+    from perception.view_register import MAX_VIEWS, register_views
 
-    base = ViewRegistrationOptions()
-    view_options = ViewRegistrationOptions(
-        coarse_points=base.coarse_points * VIEW_FIT_POINTS,
-        fine_points=base.fine_points * VIEW_FIT_POINTS)
     centre = np.asarray(roi_centre, float)
     pts, nrm = placed
 
@@ -161,7 +187,7 @@ def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
                 and shift <= 3 * math.hypot(*STANCE_DRIFT[1:])):
             return fit.transform, (f"aligned by its surface: {shift * 1000:.0f} mm, "
                                    f"{math.degrees(turn):.1f}° (fitness {fit.fitness:.2f}, "
-                                   f"rmse {fit.rmse * 1000:.1f} mm)")
+                                   f"rmse {fit.rmse * 1000:.1f} mm)"), fit.covariance
         sig = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
         lines.append(f"its surface does not pin it (fitness {fit.fitness:.2f}, rmse "
                      f"{fit.rmse * 1000:.1f} mm, {shift * 1000:.0f} mm, "
@@ -171,7 +197,7 @@ def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
         try:
             reg = register_views(list(images)[:MAX_VIEWS], intrinsics,
                                  np.asarray(poses, float)[:MAX_VIEWS], OrientedCloud(pts, nrm),
-                                 float(table_z), view_options)
+                                 float(table_z), view_fit_options())
         except InputError as exc:
             lines.append(f"no view fit ({exc})")
         else:
@@ -181,41 +207,59 @@ def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
             if reg.ok and abs(turn) <= VIEW_FIT_TURN and shift <= VIEW_FIT_SHIFT:
                 return np.asarray(reg.transform, float), (
                     f"aligned by its images: {shift * 1000:.0f} mm, {math.degrees(turn):.1f}° "
-                    f"({reg.message})")
+                    f"({reg.message})"), np.asarray(reg.covariance, float)
             lines.append(f"not aligned by its images either ({reg.reason or 'too far'}: "
                          f"{reg.message})")
-    return None, "; ".join(lines) or "nothing to align it by"
+    return None, "; ".join(lines) or "nothing to align it by", None
 
 
 def place_stance(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
                  poses: np.ndarray, placed_points: np.ndarray | None,
                  placed_normals: np.ndarray | None, roi_centre: Sequence[float],
                  roi_radius: float, table_z: float | None, say: Progress
-                 ) -> tuple[np.ndarray | None, str, np.ndarray | None, np.ndarray | None]:
+                 ) -> tuple[np.ndarray | None, str, np.ndarray | None, np.ndarray | None,
+                            np.ndarray | None]:
     """One orbit stance's views, just taken (RGB images, the poses believed there) → (T,
-    line, points, normals): the fit T (4×4, believed map → the placed stances' map, or
-    None) of its own partial model to the stances placed before (none: the first stance
-    is the reference, T the identity), a line saying it, and its own points and normals
-    moved by T (None without a model of its own; with T None they stay as believed). The
-    orbit moves the stance's poses and corrects the base's estimate by T (docs/app.md
-    "Orbit"), so the drift does not pile up over the stances."""
+    line, points, normals, covariance): the fit T (4×4, believed map → the placed
+    stances' map, or None) of its own partial model to the stances placed before (none:
+    the first stance is the reference, T the identity), a line saying it, its own points
+    and normals moved by T (None without a model of its own; with T None they stay as
+    believed) and the fit's covariance (:func:`fit_stance`). The orbit moves the stance's
+    poses and corrects the base's estimate by T (docs/app.md "Orbit"), so the drift does
+    not pile up over the stances."""
     say(0.1, f"own model of {len(images)} views")
     own = stance_cloud(images, names, intrinsics, poses, roi_centre, roi_radius)
     cloud = None if isinstance(own, str) else own
     if placed_points is None or not len(placed_points):
         if cloud is None:
-            return None, f"no model of its own ({own})", None, None
-        return np.eye(4), f"reference stance ({len(cloud[0])} points)", cloud[0], cloud[1]
+            return None, f"no model of its own ({own})", None, None, None
+        return (np.eye(4), f"reference stance ({len(cloud[0])} points)", cloud[0], cloud[1],
+                None)
     say(0.6, "fitting it to the stances before")
-    t, line = fit_stance(images, intrinsics, poses, cloud,
-                         (np.asarray(placed_points, float), np.asarray(placed_normals, float)),
-                         roi_centre, table_z)
+    t, line, cov = fit_stance(images, intrinsics, poses, cloud,
+                              (np.asarray(placed_points, float),
+                               np.asarray(placed_normals, float)), roi_centre, table_z)
     if cloud is None:
-        line = f"no model of its own ({own}); {line}"
-        return t, line, None, None
+        return t, f"no model of its own ({own}); {line}", None, None, cov
     if t is None:
-        return None, line, cloud[0], cloud[1]
-    return t, line, cloud[0] @ t[:3, :3].T + t[:3, 3], cloud[1] @ t[:3, :3].T
+        return None, line, cloud[0], cloud[1], None
+    return t, line, cloud[0] @ t[:3, :3].T + t[:3, 3], cloud[1] @ t[:3, :3].T, cov
+
+
+def base_fix_covariance(fit_covariance: np.ndarray | None, base: Sequence[float],
+                        centre: Sequence[float]) -> np.ndarray:
+    """The covariance (3×3 over the base's x, y, θ in map) of the base pose a planar fit
+    of the object gives: the fit's (θ about ``centre``, x, y) mapped to the base at
+    ``base`` (the base turned about the object moves by θ ẑ × (base − centre)), times
+    :data:`FIT_INFLATION` (its residuals are correlated), plus :data:`FIX_FLOOR`. The
+    directions the object's surface did not pin (a body of revolution's turn) keep the
+    prior's large variance, so the EKF does not take them as measured."""
+    bx, by = float(base[0]), float(base[1])
+    cx, cy = float(centre[0]), float(centre[1])
+    a = np.array([[-(by - cy), 1.0, 0.0], [bx - cx, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    cov = np.zeros((3, 3)) if fit_covariance is None or not np.isfinite(
+        fit_covariance).all() else np.asarray(fit_covariance, float)
+    return FIT_INFLATION * (a @ cov @ a.T) + np.diag(np.square(FIX_FLOOR))
 
 
 def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: Any,
@@ -233,7 +277,9 @@ def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics
     reference; the others, nearest in orbit order first, are fitted to the union of
     those already placed (:func:`fit_stance`) and their poses moved by the fit. A stance
     no fit trusts is left out (``keep`` False for its views) when the others still hold
-    half the views; else it stays unaligned. The orbit already aligns its stances as it
+    :data:`STANCE_MIN_VIEWS` views (its drift would put a second copy of a face beside the
+    first; the side it alone saw may be completed, :mod:`perception.complete`); else it
+    stays unaligned. The orbit already aligns its stances as it
     goes (:func:`place_stance`); this is for the stances it could not align. Frames: map
     as the robot believes it at the reference stance; ``table_z``: the table top (m,
     map; None: no view fit)."""
@@ -263,8 +309,8 @@ def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics
     for g in order:
         idx = np.flatnonzero(ids == g)
         label = f"stance {groups.index(g) + 1}"
-        transform, line = fit_stance([images[i] for i in idx], intrinsics, out[idx],
-                                     clouds.get(g), (pts, nrm), roi_centre, table_z)
+        transform, line, _ = fit_stance([images[i] for i in idx], intrinsics, out[idx],
+                                        clouds.get(g), (pts, nrm), roi_centre, table_z)
         say(0.25, f"{label} {line}" if transform is not None else f"{label}: {line}")
         if transform is None:
             failed.append(g)
@@ -274,7 +320,7 @@ def align_stances(images: Sequence[np.ndarray], names: Sequence[str], intrinsics
             pts = np.vstack([pts, clouds[g][0] @ transform[:3, :3].T + transform[:3, 3]])
             nrm = np.vstack([nrm, clouds[g][1] @ transform[:3, :3].T])
     drop = np.isin(ids, failed)
-    if drop.any() and (~drop).sum() >= (len(ids) + 1) // 2:
+    if drop.any() and (~drop).sum() >= STANCE_MIN_VIEWS:
         keep = ~drop
         say(0.3, f"left out {len(failed)} stance(s) that could not be aligned "
             f"({int(drop.sum())} views)")
@@ -711,6 +757,9 @@ MAX_RMSE = 0.0025
 from the orbit, and the partial cloud's, ≈ 1 mm)."""
 
 
+CORRECT_MIN_FITNESS = 0.5
+"""Share of the re-observation's own points within 4 mm of the model for its surface fit
+to be used: from near the orbit's stances the views see faces the model holds."""
 PRIOR_GATE = 16.27
 """χ² (3 degrees of freedom, 99.9 %): a view fit whose planar motion lies farther than
 this from the EKF's prior (Mahalanobis, squared) is refused — a fit at the edge of its
@@ -738,9 +787,12 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                          ) -> tuple[np.ndarray | None, str, tuple[float, ...] | None,
                                     PlanarFit | None]:
     """Wrist views taken after the drive (BGR images, camera poses in the map as the robot
-    believes it now) → (T, line, seen): the fit T (4×4, observed → model) of the model to
-    the views themselves (perception.view_register.register_views, docs/f3.md §8: no
-    feature matching, views far apart count), or when that is refused of their partial
+    believes it now) → (T, line, seen): the fit T (4×4, observed → model) of the views' own
+    partial model (:func:`stance_cloud`, as the orbit places its stances) to the model by
+    :func:`planar_fit` with the EKF's prior (trusted with :data:`CORRECT_MIN_FITNESS`,
+    :data:`STANCE_MAX_RMSE` and :func:`within_prior`); else of the model to the views
+    themselves (perception.view_register.register_views, docs/f3.md §8: no feature
+    matching, views far apart count); or when that is refused of their partial
     cloud to the model (docs/f3.md §3: perception.reobserve.partial_cloud,
     perception.register.register), a line saying it, and where the object was seen
     (PartialCloud.object_centre, map m). A grasp planned on the model is reached at
@@ -762,19 +814,43 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
 
     rgb = [np.ascontiguousarray(im[..., ::-1]) for im in images]
     model = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
-    view_line = ""
+    model_centre = np.asarray(points, float).mean(axis=0)
+    say(0.02, f"own model of {len(images)} views")
+    own = stance_cloud(rgb, [f"c{i:02d}.png" for i in range(len(rgb))], intrinsics,
+                       np.asarray(poses, float), centre, radius)
+    surface_line = ""
+    if isinstance(own, str):
+        surface_line = f"no model of the views' own ({own}); "
+    elif prior is not None:
+        fit = planar_fit(own[0], model.points, model.normals, prior, model_centre,
+                         observed_normals=own[1])
+        t = fit.transform
+        if (fit.fitness >= CORRECT_MIN_FITNESS and fit.rmse <= STANCE_MAX_RMSE
+                and within_prior(t, prior, model_centre)):
+            seen = tuple(float(v) for v in np.asarray(own[0], float).mean(axis=0))
+            sig = np.sqrt(np.clip(np.diag(fit.covariance), 0.0, None))
+            return t, (f"the views' own model fitted: shift ({t[0, 3] * 1000:.1f}, "
+                       f"{t[1, 3] * 1000:.1f}) mm, turn "
+                       f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.2f}° ({fit.fitness:.0%} "
+                       f"within 4 mm, RMSE {fit.rmse * 1000:.2f} mm; 1σ "
+                       f"{math.degrees(sig[0]):.2f}°, {sig[1] * 1000:.1f} × "
+                       f"{sig[2] * 1000:.1f} mm)"), seen, fit
+        surface_line = (f"the views' own model does not fit ({fit.fitness:.0%} within 4 mm, "
+                        f"RMSE {fit.rmse * 1000:.2f} mm); ")
+    view_line = surface_line
     if len(rgb) <= MAX_VIEWS:
         say(0.05, f"fitting the model to {len(images)} views")
         try:
             vreg = register_views(rgb, intrinsics, np.asarray(poses, float), model,
-                                  float(table_z))
+                                  float(table_z), view_fit_options())
         except InputError as exc:
-            vreg, view_line = None, f"view fit: {exc}; "
+            vreg, view_line = None, f"{surface_line}view fit: {exc}; "
         beyond = vreg is not None and vreg.ok and prior is not None and not within_prior(
             np.asarray(vreg.transform, float), prior, np.asarray(points, float).mean(axis=0))
         if beyond:
             t = np.asarray(vreg.transform, float)
-            view_line = (f"view fit refused (beyond the EKF's prior: shift ({t[0, 3] * 1000:.0f},"
+            view_line = (f"{surface_line}view fit refused (beyond the EKF's prior: shift "
+                         f"({t[0, 3] * 1000:.0f},"
                          f" {t[1, 3] * 1000:.0f}) mm, turn "
                          f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.1f}°); ")
         elif vreg is not None and vreg.ok:
@@ -787,7 +863,7 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                 PlanarFit(t, np.asarray(vreg.covariance, float),
                           np.asarray(vreg.centre, float), float(vreg.fitness), math.nan)
         elif vreg is not None:
-            view_line = f"view fit refused ({vreg.reason}): {vreg.message}; "
+            view_line = f"{surface_line}view fit refused ({vreg.reason}): {vreg.message}; "
     say(0.1, f"partial cloud from {len(images)} views")
     try:
         part = partial_cloud([np.ascontiguousarray(im[..., ::-1]) for im in images], intrinsics,

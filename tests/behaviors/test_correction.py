@@ -152,3 +152,19 @@ def test_a_fit_stays_within_three_sigma_of_its_prior():
     prior = np.diag(np.square([math.radians(2.0), 0.01, 0.01]))
     fit = planar_fit(seen, model, normals, prior, CENTRE)
     assert abs(math.atan2(fit.transform[1, 0], fit.transform[0, 0])) <= math.radians(6.0) + 1e-9
+
+
+def test_a_fit_of_the_object_measures_the_base_where_it_pins_and_not_elsewhere():
+    from behaviors.work import FIT_INFLATION, FIX_FLOOR, base_fix_covariance
+
+    floor = np.diag(np.square(FIX_FLOOR))
+    assert np.allclose(base_fix_covariance(None, (0.3, 0.0, 0.0), CENTRE), floor)
+    # an unpinned turn about the object (σ 2°) seen from 0.6 m: the base may swing 21 mm
+    # sideways with it, and its heading is as unknown as the turn
+    fit = np.diag([math.radians(2.0) ** 2, 1e-8, 1e-8])
+    cov = base_fix_covariance(fit, (0.3, -0.1, 0.0), (0.9, -0.1, 0.4))
+    assert cov[1, 1] == pytest.approx(FIT_INFLATION * (0.6 * math.radians(2.0)) ** 2
+                                      + 1e-8 * FIT_INFLATION + FIX_FLOOR[1] ** 2)
+    assert cov[2, 2] == pytest.approx(FIT_INFLATION * math.radians(2.0) ** 2
+                                      + FIX_FLOOR[2] ** 2)
+    assert cov[0, 0] == pytest.approx(FIT_INFLATION * 1e-8 + FIX_FLOOR[0] ** 2)

@@ -1,0 +1,115 @@
+"""Completing the side of an object that no view saw, by extruding its top's outline.
+
+Why: a 5-DOF arm beside a table sees an object from its own half of the table only (the
+far side is out of reach, and views from stances across the table carry the base's
+odometry drift that cannot always be fitted away), so the model has no far face and
+every antipodal grasp lacks its second contact ("no far side"). The views from above
+do see the top's far edge. Assumed here — an assumption of this project, not of the
+seed paper — is that below an edge of the top whose side nobody saw, the object's wall
+runs straight down to the table: true for boxes, cylinders, tins, blocks and most
+containers; wrong for an object wider at its foot (the fingers then meet the wall
+earlier, which the force-limited close tolerates) or overhung by its top.
+
+Frames and units: the model's frame (map), metres; ``up`` is the table's normal (+z).
+Pure numpy/scipy over arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CompletionOptions:
+    """``cell``: m, the grid of the top's outline; ``top_cos``: how near vertical a normal
+    must be to count as the top (cos); ``side_cos``: how near horizontal one must be to
+    count as a seen side (|cos| below); ``seen_radius``: m, a side point this near an
+    outline cell (horizontally) means that part of the side was seen; ``min_height``: m
+    above the table a top must stand; ``min_top``: fewest top points; ``spacing``: m
+    between the added wall points; ``foot``: m above the table the added wall stops (the
+    table cut of the models)."""
+
+    cell: float = 0.003
+    top_cos: float = 0.85
+    side_cos: float = 0.5
+    seen_radius: float = 0.008
+    min_height: float = 0.01
+    min_top: int = 50
+    spacing: float = 0.003
+    foot: float = 0.004
+
+
+@dataclass(frozen=True, eq=False)
+class Completion:
+    """The completed cloud (``points``, ``normals``) and how many of its points were
+    added (``added``: they are the last ones)."""
+
+    points: Array
+    normals: Array
+    added: int
+
+
+def complete_by_extrusion(points: ArrayLike, normals: ArrayLike, table_z: float,
+                          options: CompletionOptions | None = None) -> Completion:
+    """The oriented cloud with walls added straight down from the edges of its top whose
+    side no point shows (module docstring). ``table_z``: the table top's height (m)."""
+    opt = options or CompletionOptions()
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1:] != (3,) or n.shape != p.shape:
+        raise ValueError("points and normals must be (N, 3) arrays of the same shape")
+    none = Completion(p, n, 0)
+    top = (n[:, 2] > opt.top_cos) & (p[:, 2] > table_z + opt.min_height)
+    if top.sum() < opt.min_top:
+        return none
+    tp = p[top]
+    lo = tp[:, :2].min(axis=0) - 3 * opt.cell
+    ij = np.floor((tp[:, :2] - lo) / opt.cell).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 4)
+    occupied = np.zeros(shape, bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    height = np.full(shape, -np.inf)
+    np.maximum.at(height, (ij[:, 0], ij[:, 1]), tp[:, 2])
+    solid = ndimage.binary_fill_holes(ndimage.binary_closing(occupied, iterations=2))
+    # the top's height over its whole outline: the nearest occupied cell's
+    _, (ni, nj) = ndimage.distance_transform_edt(~occupied, return_indices=True)
+    height = height[ni, nj]
+    edge = solid & ~ndimage.binary_erosion(solid)
+    ei, ej = np.nonzero(edge)
+    if not len(ei):
+        return none
+    # outward: away from the solid, along the gradient of its smoothed indicator
+    smooth = ndimage.gaussian_filter(solid.astype(np.float64), 1.5)
+    gi, gj = np.gradient(smooth)
+    out = -np.column_stack([gi[ei, ej], gj[ei, ej]])
+    norm = np.linalg.norm(out, axis=1)
+    ok = norm > 1e-9
+    ei, ej, out = ei[ok], ej[ok], out[ok] / norm[ok, None]
+    xy = lo + (np.column_stack([ei, ej]) + 0.5) * opt.cell
+    # parts of the outline below which a side was seen need nothing
+    side = np.abs(n[:, 2]) < opt.side_cos
+    if side.any():
+        tree = cKDTree(p[side][:, :2])
+        seen = np.array([len(r) > 0 for r in tree.query_ball_point(xy, opt.seen_radius)],
+                        dtype=bool) if len(xy) else np.zeros(0, bool)
+        keep = ~seen
+        ei, ej, out, xy = ei[keep], ej[keep], out[keep], xy[keep]
+    if not len(xy):
+        return none
+    tops = height[ei, ej]
+    bottom = table_z + opt.foot
+    counts = np.maximum(np.floor((tops - bottom) / opt.spacing).astype(np.int64) + 1, 0)
+    if not counts.sum():
+        return none
+    rows = np.repeat(np.arange(len(xy)), counts)
+    k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    wall = np.column_stack([xy[rows], bottom + k * opt.spacing])
+    wall_n = np.column_stack([out[rows], np.zeros(len(rows))])
+    return Completion(np.vstack([p, wall]), np.vstack([n, wall_n]), len(wall))
