@@ -73,7 +73,8 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     try:
         result = build_model(list(images), list(names), intrinsics, poses,
                              Roi(tuple(float(v) for v in roi_centre), float(roi_radius)),
-                             PipelineOptions(min_sectors=min_sectors,
+                             PipelineOptions(min_sectors=1 if table_z is not None
+                                             else min_sectors,
                                              max_thickness=STANCE_THICKNESS),
                              progress=progress)
     except ReconstructionError as exc:
@@ -82,10 +83,19 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     if table_z is not None:
         from perception.complete import complete_by_extrusion
 
+        from grasp.cloud import OrientedCloud
+        from perception.pipeline import sectors
+
         done = complete_by_extrusion(points, normals, float(table_z))
         points, normals = done.points, done.normals
         if done.added:
             say(0.97, f"completed {done.added} points below the top's unseen edges")
+        # the sides rule after the completion: the far side no view saw is its job
+        facing = sectors(OrientedCloud(points, normals), np.array([0.0, 0.0, 1.0]))
+        if facing < min_sectors:
+            raise Failed("model_failed", f"object not covered: its points face {facing} of "
+                         f"8 directions (at least {min_sectors} needed), completed below "
+                         "its top's unseen edges")
     say(1.0, f"model of {len(points)} oriented points")
     return points, normals
 
@@ -96,9 +106,10 @@ ones placed before it, the prior of their alignment: the orbit corrects the base
 stance, so a stance carries the drift of one drive around the table (the world's base
 drifted 10–45 mm and up to 6° on one); fits beyond 3σ are refused (a 10° or 9 cm
 "alignment" matched the wrong faces of a symmetric object)."""
-VIEW_FIT_TURN, VIEW_FIT_SHIFT = math.radians(10.0), 0.10
-"""rad, m: the largest stance alignment taken from the view fit (its coarse search spans
-±8° and ±10 cm): the base turned 4–5° between stances on some orbits."""
+VIEW_FIT_TURN, VIEW_FIT_SHIFT = 3 * STANCE_DRIFT[0], 3 * math.hypot(*STANCE_DRIFT[1:])
+"""rad, m: the largest stance alignment taken from the view fit, as for the surface fit:
+on the partial model of one stance it accepted 64 mm / 5.7° (patch correlation 0.92)
+where the base was 20 mm / 1.9° off."""
 VIEW_FIT_POINTS = 3
 """How many times the view fit's default model points a stance fit uses: a stance
 across the table sees only the top of what the stances before modelled, and with the
@@ -500,6 +511,10 @@ def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec 
                 and (via is None or drive_clear(via, via, table,
                                                 sweep=BASE_SWEEP + DRIVE_MARGIN + u)))
 
+    if table is not None:
+        straight_in = _straight_in(start, goal, table, u)
+        if straight_in is not None:
+            return straight_in
     if table is None or clear(start, goal, None):
         return [goal]  # type: ignore[list-item]
     cx, cy = table.center[0], table.center[1]
@@ -514,6 +529,40 @@ def drive_route(start: Sequence[float], goal: Sequence[float], table: TableSpec 
     if u:  # no route with the uncertainty's room: the one without
         return drive_route(start, goal, table, radius, margin)
     return [goal]  # type: ignore[list-item]
+
+
+STRAIGHT_IN = 0.15
+"""m: how far before a goal beside the table the base turns to the goal's heading, so
+that it does not turn in place there (its body's corners sweep BASE_SWEEP, and the
+odometry's centimetres put them into the table's legs and top)."""
+
+
+def _straight_in(start: Sequence[float], goal: tuple[float, float, float], table: TableSpec,
+                 uncertainty: float) -> list[tuple[float, float, float]] | None:
+    """The route to a `goal` too near the table to turn at (its turning disc within
+    `uncertainty` more than the drive margin): to the point :data:`STRAIGHT_IN` m before
+    it along its heading, turned there, then straight in — when that point is farther
+    from the table and the route to it is clear; else None."""
+    half = np.asarray(table.size, float) / 2
+
+    def gap(p: Sequence[float]) -> float:
+        return float(np.linalg.norm(np.maximum(
+            np.abs(np.asarray(p[:2], float) - np.asarray(table.center[:2], float)) - half,
+            0.0)))
+
+    if gap(goal) >= BASE_SWEEP + DRIVE_MARGIN + uncertainty:
+        return None
+    pre = (goal[0] - STRAIGHT_IN * math.cos(goal[2]), goal[1] - STRAIGHT_IN * math.sin(goal[2]),
+           goal[2])
+    if gap(pre) <= gap(goal) or math.dist(start[:2], goal[:2]) < STRAIGHT_IN:
+        return None
+    head = drive_route(start, pre, table, uncertainty=uncertainty)
+    legs = [start, *head]
+    if not all(drive_clear(a, b, table) for a, b in zip(legs, legs[1:])):
+        return None
+    if not drive_clear(pre, goal, table, sweep=0.0):
+        return None
+    return [*head, goal]
 
 
 STANCE_TRIES = 4

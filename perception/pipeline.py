@@ -91,7 +91,9 @@ def orbit_centre(poses: NDArray[np.float64]) -> Roi:
     return Roi((float(centre[0]), float(centre[1]), float(centre[2])), radius)
 
 
-def _sectors(cloud: OrientedCloud, up: NDArray[np.float64]) -> int:
+def sectors(cloud: OrientedCloud, up: NDArray[np.float64]) -> int:
+    """How many of 8 azimuth sectors about ``up`` the cloud's horizontal normals face (a
+    sector counts with 1 % of them)."""
     horizontal = cloud.normals - np.outer(cloud.normals @ up, up)
     strong = np.linalg.norm(horizontal, axis=1) > 0.5
     if not strong.any():
@@ -202,9 +204,9 @@ def build_model(images: Sequence[NDArray[np.uint8]], names: Sequence[str],
     if len(cloud) < options.min_object_points:
         raise _refuse(sparse, fused, roi, table, options, f"only {len(cloud)} object points "
                       f"(at least {options.min_object_points} needed)")
-    sectors = _sectors(cloud, np.asarray(cleanup_options.up, dtype=np.float64))
-    if sectors < options.min_sectors:
-        raise _refuse(sparse, fused, roi, table, options, f"its points face {sectors} of 8 "
+    facing = sectors(cloud, np.asarray(cleanup_options.up, dtype=np.float64))
+    if facing < options.min_sectors:
+        raise _refuse(sparse, fused, roi, table, options, f"its points face {facing} of 8 "
                       f"directions (at least {options.min_sectors} needed)")
     t = time.perf_counter()
     reliable = None

@@ -55,10 +55,16 @@ def test_an_uncertain_base_pose_widens_the_route_but_not_its_goal() -> None:
     start, goal = (0.37, -0.115, 0.0), (1.0, -0.73, 1.57)  # round the corner leg
     sure = drive_route(start, goal, TABLE)
     unsure = drive_route(start, goal, TABLE, uncertainty=0.06)
-    assert len(sure) == len(unsure) == 2 and unsure[-1] == sure[-1] == goal
-    # the corner 6 cm farther out on both axes
+    assert len(sure) == 2 and len(unsure) == 3 and unsure[-1] == sure[-1] == goal
+    # the corner 6 cm farther out on both axes …
     assert abs(unsure[0][0] - sure[0][0]) == pytest.approx(0.06)
     assert abs(unsure[0][1]) - abs(sure[0][1]) == pytest.approx(0.06)
+    # … and the goal, 33 cm from the table where the body turning sweeps 30 cm, reached
+    # straight in along its heading from 15 cm before it, turned there
+    pre = unsure[1]
+    assert pre[2] == goal[2]
+    assert math.dist(pre[:2], goal[:2]) == pytest.approx(0.15)
+    assert math.atan2(goal[1] - pre[1], goal[0] - pre[0]) == pytest.approx(goal[2], abs=1e-6)
     for a, b in zip([start, *unsure[:-1]], unsure, strict=True):
         assert drive_clear(a, b, TABLE)
 
