@@ -18,9 +18,10 @@ import pytest
 from .conftest import pose_of, still_after, until
 
 DRIFT_MODEL = (
-    "the orbit's model is refused or gives no grasp: the base's odometry drift "
-    "between the stances around the table makes the fused model inconsistent "
-    "(docs/app.md 'What runs today'); not run in the suite (minutes of a known "
+    "measured 2026-12-22 with --runxfail: after the 5 cm slip the task says succeeded "
+    "with the box never lifted, and a grasp held with almost no force slips out "
+    "unnoticed (the blocked fingers keep the gripper encoder at the object's width; "
+    "nothing else looks at the object); not run in the suite (minutes of a known "
     "failure): pytest --runxfail runs it")
 
 SCALE = 5.0  # emulated seconds per wall second

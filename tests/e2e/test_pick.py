@@ -13,12 +13,12 @@ from app.demo import main, run_pick
 
 
 @pytest.mark.xfail(reason=(
-    "the orbit's model is refused or gives no grasp: the base's odometry drift "
-    "between the stances around the table makes the fused model inconsistent "
-    "(docs/app.md 'What runs today'); not run in the suite (minutes of a known "
-    "failure): pytest --runxfail runs it"
-    "; the cylinder (50 mm) cannot fit the 50 mm opening with a residual error: "
-    "the pair needs another object"), run=False, strict=False)
+    "0 of 5 benchmark picks placed on 2026-12-22: the base's odometry turns it by "
+    "degrees on every drive, and the stance fits, the re-correction and the drives "
+    "beside the table are not yet robust to it (docs/app.md 'What runs today'); not run "
+    "in the suite (minutes of a known failure): pytest --runxfail runs it; the cylinder "
+    "(50 mm) cannot fit the 50 mm opening with a residual error: the pair needs another "
+    "object"), run=False, strict=False)
 def test_pick_and_place_two_objects_within_2_cm(tmp_path) -> None:
     for obj in ("box", "cylinder"):
         out = tmp_path / obj
