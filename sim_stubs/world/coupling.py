@@ -10,7 +10,8 @@ back into the arm emulator:
   encoder of the gap where they meet it, and once they touch it the fingers squeeze with
   their force limit; fingers that cannot follow a closing motor (too weak, an obstacle)
   block it where they are. The block follows the fingers if they close further, and is
-  removed when the motor opens again or the fingers close on nothing. An empty grasp
+  removed when the motor opens again, the fingers close on nothing, or the object has
+  left both pads for ``LOST_TIME`` (it slipped out: the motor closes on). An empty grasp
   closes fully.
 - collisions: a robot part driven into the table or the object outside a grasp crashes
   the motor that drives it there (``crash_motor``) once per contact episode (again only if
@@ -93,6 +94,7 @@ class Coupling:
         self._block: int | None = None  # gripper encoder of the active block
         self._squeezing = False  # both pads reached the object since the block
         self._touch_time = 0.0  # simulated s when the pads last touched (or the block began)
+        self._near_time = 0.0  # simulated s when the object was last near a pad
         self._crash_depth: float | None = None  # depth at the last crash, None: no contact
         self._stall_until: float | None = None  # simulated s when a bump's stall ends
         self._bump_depth: float | None = None  # depth at the last bump, None: no contact
@@ -152,9 +154,16 @@ class Coupling:
             return
         if all(report.pad_contact):
             self._squeezing, self._touch_time = True, report.time
+        if any(g is not None for g in report.pad_gaps):
+            self._near_time = report.time
         if self._squeezing:
             if report.opening < CLOSED_GAP:
                 self._unblock()  # closed on nothing (the object slipped out)
+            elif report.time - self._near_time > LOST_TIME:
+                # the object left the hand: nothing holds the fingers any more, so the
+                # motor closes on to its target (with a weak squeeze the fingers alone
+                # would not move far enough to say so)
+                self._unblock()
             elif reached < grip - OPEN_MARGIN:
                 self._set_block(reached, report.time)  # the fingers closed further
         elif report.time - self._touch_time > LOST_TIME:
@@ -163,7 +172,7 @@ class Coupling:
     def _set_block(self, encoder: int, now: float) -> None:
         if self._block is None:
             self.stats.blocks += 1
-            self._touch_time, self._squeezing = now, False
+            self._touch_time, self._squeezing, self._near_time = now, False, now
         self._block = self.stats.last_block = encoder
         self.katana.block_motor(arm.GRIPPER_MOTOR, encoder)
 

@@ -153,8 +153,14 @@ def test_a_lifted_object_is_carried_or_slips_by_the_physics(rig, squeeze):
         assert abs(driver.read_encoders()[5] - closed_on) < 400
         # the encoder reads where the fingers really are
         assert abs(driver.read_encoders()[5] - arm.encoder_from_opening(world.opening())) < 400
-    else:  # too weak: the box stays on the table, the hand holds nothing
+    else:  # too weak: the box stays on the table, the hand holds nothing …
         assert abs(lifted) < 0.005 and not world.held()
+        # … and the gripper's motor closes on once the box has left both pads, so the
+        # encoder the driver reads says the hand is empty (the fingers do not stay
+        # blocked at the box's width)
+        run_until(coupling, settled(coupling, firmware, rounds=40))
+        assert driver.read_encoders()[5] < closed_on - 5000
+        assert coupling.stats.last_block is None
     assert coupling.stats.crashes == 0
 
 
