@@ -644,16 +644,47 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
         spec = StanceSpec(eta, np.asarray(base_from_arm, float),
                           option.stance.base_covariance, np.asarray(model_covariance, float),
                           FALLBACK_FAILED if choice.fallback else 0.0)
+        arm = se2(*eta) @ np.asarray(base_from_arm, float)
         try:
-            grasps = plan_grasps(points, normals, float(table.center[2]),
-                                 se2(*eta) @ np.asarray(base_from_arm, float), excluded, top,
+            grasps = plan_grasps(points, normals, float(table.center[2]), arm, excluded, top,
                                  approach, lift, spec, say)
         except Failed as exc:
-            failed = exc
-            continue
+            # the search's own grasp for this stop pose: it was fitted into the arm's
+            # plane there and reached; the planner's exact rotations at the stance may
+            # all miss the plane by a few degrees
+            own = _option_grasp(option, pool.grasps[option.grasp], arm, top_of_table,
+                                excluded, approach, lift)
+            if own is None:
+                failed = exc
+                continue
+            say(0.95, f"the stop pose's own grasp ({exc.message})")
+            return eta, [own]
         return eta, grasps  # type: ignore[return-value]
     assert failed is not None
     raise failed
+
+
+def _option_grasp(option: Any, grasp: Any, arm_in_map: np.ndarray, table: Any,
+                  excluded: Sequence[np.ndarray], approach: float, lift: float
+                  ) -> PlannedGrasp | None:
+    """A stance option's grasp (its pose fitted into the arm's plane, map) as a
+    PlannedGrasp when the arm at `arm_in_map` reaches it with its pre-grasp and lift, its
+    links clear of the `table` (grasp.stance.TableTop), and it is not excluded; else
+    None."""
+    from hardware.katana.reach import KatanaReach
+
+    from .geometry import backed_off, raised, same_grasp
+
+    pose = np.asarray(option.pose, float)
+    if any(same_grasp(pose, e) for e in excluded):
+        return None
+    reach = KatanaReach(np.asarray(arm_in_map, float), table=table)
+    poses = np.stack([pose, backed_off(pose, approach), raised(pose, lift)])
+    q, ok = reach.solve(poses)
+    if not (ok.all() and np.isfinite(reach.evaluate(poses)).all()):  # links clear of it
+        return None
+    return PlannedGrasp(pose, float(grasp.width), float(option.score),
+                        tuple(float(v) for v in q[0]))
 
 
 @dataclass(frozen=True, eq=False)

@@ -168,3 +168,30 @@ def test_a_fit_of_the_object_measures_the_base_where_it_pins_and_not_elsewhere()
     assert cov[2, 2] == pytest.approx(FIT_INFLATION * math.radians(2.0) ** 2
                                       + FIX_FLOOR[2] ** 2)
     assert cov[0, 0] == pytest.approx(FIT_INFLATION * 1e-8 + FIX_FLOOR[0] ** 2)
+
+
+def test_a_stop_pose_keeps_its_own_grasp_when_reached_with_its_pre_grasp_and_lift():
+    from types import SimpleNamespace
+
+    from behaviors.work import _option_grasp
+    from grasp.stance import TableTop
+
+    pitch = math.radians(30.0)
+    approach = np.array([math.cos(pitch), 0.0, -math.sin(pitch)])
+    closing = np.array([0.0, 1.0, 0.0])
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = closing, np.cross(approach, closing), approach
+    pose[:3, 3] = (0.45, 0.0, 0.0)  # in the arm's frame: 45 cm out at the shoulder's height
+    arm = se2(0.2, -0.1, 0.3) @ np.diag([1.0, 1.0, 1.0, 1.0])
+    arm[2, 3] = 0.45
+    option = SimpleNamespace(pose=arm @ pose, score=1.5)
+    grasp = SimpleNamespace(width=0.03)
+    far = TableTop((5.0, 5.0), (0.6, 0.8), 0.0, 0.4)  # a table nowhere near
+    got = _option_grasp(option, grasp, arm, far, [], 0.08, 0.1)
+    assert got is not None and got.width == 0.03 and got.score == 1.5
+    assert len(got.joints) == 5 and np.allclose(got.pose, arm @ pose)
+    # excluded, or out of reach (the arm 40 cm farther back), it is not kept
+    assert _option_grasp(option, grasp, arm, far, [arm @ pose], 0.08, 0.1) is None
+    back = se2(0.2 - 0.4 * math.cos(0.3), -0.1 - 0.4 * math.sin(0.3), 0.3)
+    back[2, 3] = 0.45
+    assert _option_grasp(option, grasp, back, far, [], 0.08, 0.1) is None
