@@ -19,10 +19,10 @@ from .conftest import pose_of, still_after, until
 
 DRIFT_MODEL = (
     "measured 2026-12-22 with --runxfail: after the 5 cm slip the task says succeeded "
-    "with the box never lifted, and a grasp held with almost no force slips out "
-    "unnoticed (the blocked fingers keep the gripper encoder at the object's width; "
-    "nothing else looks at the object); not run in the suite (minutes of a known "
-    "failure): pytest --runxfail runs it")
+    "with the box never touched (unexplained: a silent wrong success), and in the slip "
+    "test the first grasp closes on nothing although the re-correction fitted 97 % of "
+    "its points within 4 mm; not run in the suite (minutes of a known failure): pytest "
+    "--runxfail runs it")
 
 SCALE = 5.0  # emulated seconds per wall second
 STILL = 1e-4  # m or rad: nothing moves
