@@ -16,6 +16,12 @@ from behaviors.work import align_stances
 pytest.importorskip("mujoco")
 
 
+def _labels(stance: np.ndarray) -> dict[int, str]:
+    """How align_stances names each stance index: by the order the views show them."""
+    order = list(dict.fromkeys(int(k) for k in stance))
+    return {k: f"stance {order.index(k) + 1}" for k in order}
+
+
 @pytest.fixture(scope="module")
 def orbit():
     from sim_stubs.camera import capture_orbit
@@ -46,8 +52,8 @@ def test_stances_with_base_errors_are_brought_back_into_one_frame(orbit):
     # of relative error; surface fits of partial models leave 4–13 mm); a stance it
     # could not align is left out of the model, never moved by a fit it does not trust
     first = {k: int(np.flatnonzero(stance == k)[0]) for k in range(3)}
-    aligned = [k for k in range(3) if any(m.startswith(f"stance {k + 1} aligned")
-                                          for m in said)]
+    label = _labels(stance)
+    aligned = [k for k in range(3) if any(m.startswith(f"{label[k]} aligned") for m in said)]
     assert aligned, said
     kept = [k for k in range(3) if keep[first[k]]]
     for k in range(3):
@@ -77,5 +83,5 @@ def test_a_stance_that_cannot_be_aligned_is_left_out(orbit):
                               stance.tolist(), (0.0, 0.0, 0.03), 0.12, 0.0,
                               lambda _f, m: said.append(m))
     # the turned stance is never moved by a fit: left out, or kept as it was
-    assert not any(m.startswith("stance 3 aligned") for m in said), said
+    assert not any(m.startswith(f"{_labels(stance)[2]} aligned") for m in said), said
     assert not keep[far].any() or np.allclose(out[far], believed[far]), said
