@@ -55,18 +55,21 @@ def measure(seconds: float = 2.0, time_scale: float = 10.0) -> dict[str, float]:
     coupled = World(WorldConfig(texture_size=256))
     coupling = Coupling(coupled, firmware)
     thread = CouplingThread(coupling)
-    from hardware.katana.arm import Katana
+    from sim_stubs.katana.probe import ask, set_motor
 
-    driver = Katana.open(firmware.serve_pty())
+    from .arm import GRIPPER_CLOSED_ENCODER, encoders_from_joints
+
     try:
         start_sim = firmware.now()
-        driver.move_joints(q1, wait=False)  # the arm sweeps while the world follows
-        driver.gripper(close=True, wait=False)
+        # the arm sweeps while the world follows: targets sent on the emulator's own wire
+        # requests (no driver: sim_stubs share no code with hardware/)
+        for sid, target in enumerate(encoders_from_joints(q1), start=1):
+            ask(firmware, set_motor(sid, 24, int(round(target))))
+        ask(firmware, set_motor(6, 24, GRIPPER_CLOSED_ENCODER))
         time.sleep(seconds)
         simulated = firmware.now() - start_sim
     finally:
         thread.close()
-        driver.close()
         firmware.close()
     return {"build_s": build, "physics_steps_per_s": step_rate,
             "physics_realtime_factor": step_rate * world.model.opt.timestep,
