@@ -185,8 +185,8 @@ def fit_stance(images: Sequence[np.ndarray], intrinsics: Any, poses: np.ndarray,
 
     def motion(t: np.ndarray) -> tuple[float, float]:
         """(m, rad): how far the fit moves the object's centre, and its turn."""
-        moved = t[:2, :2] @ centre[:2] + t[:2, 3] - centre[:2]
-        return float(np.linalg.norm(moved)), math.atan2(t[1, 0], t[0, 0])
+        th, dx, dy = planar_motion(t, centre)
+        return math.hypot(dx, dy), float(th)
 
     lines = []
     if own is not None:
@@ -846,13 +846,24 @@ this from the EKF's prior (Mahalanobis, squared) is refused — a fit at the edg
 search range (19 cm, 10°) once put the object down 35 cm from its place."""
 
 
+def planar_motion(transform: np.ndarray, centre: Sequence[float]) -> np.ndarray:
+    """(θ rad, dx m, dy m) of a planar fit (4×4): its turn and how far it moves ``centre``
+    (map) — the (θ about the centre, x, y) the fits' covariances and priors are over."""
+    t = np.asarray(transform, float)
+    c = np.asarray(centre, float)[:2]
+    return np.array([math.atan2(t[1, 0], t[0, 0]), *(t[:2, :2] @ c + t[:2, 3] - c)])
+
+
+def describe_motion(transform: np.ndarray, centre: Sequence[float]) -> str:
+    """A planar fit for a person: how far it moves the object at ``centre``, its turn."""
+    th, dx, dy = planar_motion(transform, centre)
+    return f"shift ({dx * 1000:.1f}, {dy * 1000:.1f}) mm, turn {math.degrees(th):.2f}°"
+
+
 def within_prior(transform: np.ndarray, prior: np.ndarray, centre: Sequence[float]) -> bool:
     """Whether the planar fit ``transform`` (4×4, observed → model) is within
     :data:`PRIOR_GATE` of the zero-mean ``prior`` (3×3 over θ about ``centre``, x, y)."""
-    t = np.asarray(transform, float)
-    c = np.asarray(centre, float)[:2]
-    theta = math.atan2(t[1, 0], t[0, 0])
-    v = np.array([theta, *(t[:2, 3] - c + t[:2, :2] @ c)])
+    v = planar_motion(transform, centre)
     try:
         d2 = float(v @ np.linalg.solve(np.asarray(prior, float), v))
     except np.linalg.LinAlgError:
@@ -909,10 +920,8 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                 and within_prior(t, prior, model_centre)):
             seen = tuple(float(v) for v in np.asarray(own[0], float).mean(axis=0))
             sig = np.sqrt(np.clip(np.diag(fit.covariance), 0.0, None))
-            return t, (f"the views' own model fitted: shift ({t[0, 3] * 1000:.1f}, "
-                       f"{t[1, 3] * 1000:.1f}) mm, turn "
-                       f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.2f}° ({fit.fitness:.0%} "
-                       f"within 4 mm, RMSE {fit.rmse * 1000:.2f} mm; 1σ "
+            return t, (f"the views' own model fitted: {describe_motion(t, model_centre)} "
+                       f"({fit.fitness:.0%} within 4 mm, RMSE {fit.rmse * 1000:.2f} mm; 1σ "
                        f"{math.degrees(sig[0]):.2f}°, {sig[1] * 1000:.1f} × "
                        f"{sig[2] * 1000:.1f} mm)"), seen, fit
         surface_line = (f"the views' own model does not fit ({fit.fitness:.0%} within 4 mm, "
@@ -926,20 +935,17 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
         except InputError as exc:
             vreg, view_line = None, f"{surface_line}view fit: {exc}; "
         beyond = vreg is not None and vreg.ok and prior is not None and not within_prior(
-            np.asarray(vreg.transform, float), prior, np.asarray(points, float).mean(axis=0))
+            np.asarray(vreg.transform, float), prior, model_centre)
         if beyond:
-            t = np.asarray(vreg.transform, float)
-            view_line = (f"{surface_line}view fit refused (beyond the EKF's prior: shift "
-                         f"({t[0, 3] * 1000:.0f},"
-                         f" {t[1, 3] * 1000:.0f}) mm, turn "
-                         f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.1f}°); ")
+            view_line = (f"{surface_line}view fit refused (beyond the EKF's prior: "
+                         f"{describe_motion(np.asarray(vreg.transform, float), model_centre)}"
+                         "); ")
         elif vreg is not None and vreg.ok:
             t = np.asarray(vreg.transform, float)
-            yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
             seen = tuple(float(v) for v in np.linalg.inv(t)[:3, :3] @ vreg.centre
                          + np.linalg.inv(t)[:3, 3])
-            return t, (f"model fitted to the views: shift ({t[0, 3] * 1000:.1f}, "
-                       f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}° ({vreg.message})"), seen, \
+            return t, (f"model fitted to the views: {describe_motion(t, model_centre)} "
+                       f"({vreg.message})"), seen, \
                 PlanarFit(t, np.asarray(vreg.covariance, float),
                           np.asarray(vreg.centre, float), float(vreg.fitness), math.nan)
         elif vreg is not None:
@@ -955,7 +961,7 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
     say(0.6, f"registering {len(part.cloud)} points to the model")
     reg = register(part.cloud, model)
     if reg.ok and prior is not None and not within_prior(
-            np.asarray(reg.transform, float), prior, np.asarray(points, float).mean(axis=0)):
+            np.asarray(reg.transform, float), prior, model_centre):
         from dataclasses import replace
 
         reg = replace(reg, ok=False, reason="low_fitness",
@@ -963,9 +969,8 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
     if reg.ok:
         t = np.asarray(reg.transform, float)
         cov = np.asarray(reg.covariance, float)
-        yaw = math.degrees(math.atan2(t[1, 0], t[0, 0]))
-        return t, (f"registered {reg.points} points: shift ({t[0, 3] * 1000:.1f}, "
-                   f"{t[1, 3] * 1000:.1f}) mm, turn {yaw:.2f}°"), seen, PlanarFit(
+        return t, (f"registered {reg.points} points: {describe_motion(t, model_centre)}"
+                   ), seen, PlanarFit(
                        t, cov, np.asarray(reg.centre, float), float(reg.fitness),
                        float(reg.inlier_rmse))
     refused = f"{view_line}registration refused ({reg.reason}): {reg.message}"
@@ -981,8 +986,7 @@ def reobserve_correction(images: Sequence[np.ndarray], intrinsics: Any, poses: n
                       f"4 mm, RMSE {fit.rmse * 1000:.2f} mm: refused"), seen, None
     t = fit.transform
     sig = np.sqrt(np.clip(np.diag(fit.covariance), 0.0, None))
-    return t, (f"planar fit with the EKF's prior ({reg.reason} alone): shift "
-               f"({t[0, 3] * 1000:.1f}, {t[1, 3] * 1000:.1f}) mm, turn "
-               f"{math.degrees(math.atan2(t[1, 0], t[0, 0])):.2f}°, 1σ "
+    return t, (f"planar fit with the EKF's prior ({reg.reason} alone): "
+               f"{describe_motion(t, model_centre)}, 1σ "
                f"{math.degrees(sig[0]):.2f}°, {sig[1] * 1000:.1f} × {sig[2] * 1000:.1f} mm"
                ), seen, fit
