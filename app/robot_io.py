@@ -276,11 +276,12 @@ class RobotIO:
                            f"beyond the {BaseLink.MAX_GOAL:g} m the daemon drives at once")
         return BasePending(self.base, rel, timeout)
 
-    def base_fix(self, pose: tuple[float, float, float], covariance: ArrayLike) -> bool:
-        if self.base is None:
-            return False
-        return self.base.ekf.update_pose(np.asarray(pose, float), np.asarray(covariance, float),
-                                         gate=POSE_GATE)
+    def base_fix(self, pose: tuple[float, float, float], covariance: ArrayLike
+                 ) -> tuple[float, float, float] | None:
+        if self.base is None or not self.base.ekf.update_pose(
+                np.asarray(pose, float), np.asarray(covariance, float), gate=POSE_GATE):
+            return None
+        return self.base.pose()[0]
 
     def base_state(self) -> dict[str, Any] | None:
         """The base node's latest state (battery V, motors, stall bits), None without one."""

@@ -32,6 +32,12 @@ def se2(x: float, y: float, theta: float) -> F:
     return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
 
 
+def planar_pose(transform: F) -> tuple[float, float, float]:
+    """(x, y, θ) of a planar 4×4 transform (m, rad): the inverse of `se2`."""
+    t = np.asarray(transform, dtype=np.float64)
+    return (float(t[0, 3]), float(t[1, 3]), math.atan2(float(t[1, 0]), float(t[0, 0])))
+
+
 def xyz_yaw(values: ArrayLike) -> F:
     """4×4 of (x, y, z, yaw) m, rad."""
     x, y, z, yaw = (float(v) for v in values)

@@ -101,6 +101,26 @@ def fold_home(stage: Stage, what: str) -> Script:
     yield from move(stage, s.home, what)
 
 
+JOINT_STEP = 0.08
+"""rad: the largest joint change of one move in `move_stepwise`."""
+
+
+def move_stepwise(stage: Stage, joints, what: str, step: float = JOINT_STEP) -> Script:
+    """Move the arm from the joints it last reported to `joints` in moves that change no
+    joint by more than `step` rad: the Katana runs every motor at its own speed, so one
+    long move carries a held object along a path off the joint-space line between the
+    two (the lower of two nearby poses may swing through the table)."""
+    q0 = (stage.port.arm_state() or {}).get("joints")
+    target = np.asarray(joints, float)
+    if q0 is None or len(q0) != len(target):
+        yield from move(stage, target, what)
+        return
+    q0 = np.asarray(q0, float)
+    n = max(1, int(math.ceil(float(np.abs(target - q0).max()) / step)))
+    for k in range(1, n + 1):
+        yield from move(stage, q0 + (target - q0) * k / n, what)
+
+
 def move(stage: Stage, joints, what: str) -> Script:
     """Yield one arm move; StageFailed with the arm's code if it does not succeed."""
     out = yield stage.port.arm_move(joints, stage.settings.move_timeout)

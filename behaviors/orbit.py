@@ -43,7 +43,7 @@ class Orbit(Stage):
 
     stage = "orbit"
     keys = {"target": R, "pose": R, "pose_cov": R, "orbit_round": W, "orbit_stances": W,
-            "orbit_cov": W, "images": W}
+            "orbit_cov": W, "orbit_pose": W, "images": W}
 
     def _stances(self, target: np.ndarray) -> Script:
         """The stances of this task's orbit (computed in the first round, kept on the
@@ -114,11 +114,8 @@ class Orbit(Stage):
                 [placed["normals"], nrm])
         if np.allclose(t, np.eye(4)):
             return
-        here = geo.se2(*pose_of(self))
-        fixed = t @ here
-        pose = (float(fixed[0, 3]), float(fixed[1, 3]),
-                math.atan2(float(fixed[1, 0]), float(fixed[0, 0])))
-        if self.port.base_fix(pose, base_fix_covariance(cov, pose, target)):
+        pose = geo.planar_pose(t @ geo.se2(*pose_of(self)))
+        if self.port.base_fix(pose, base_fix_covariance(cov, pose, target)) is not None:
             self.say(f"stance {k + 1}: the base's estimate corrected by the fit")
         else:
             self.say(f"stance {k + 1}: the base's estimate refused the fit (beyond its "
@@ -177,4 +174,8 @@ class Orbit(Stage):
         cov = self.get("pose_cov")
         self.bb.set("orbit_cov", None if cov is None or not self.port.has_base() else
                     np.asarray(cov, float).reshape(3, 3).tolist())
+        # from one stance the model is in the frame of the base that stands there: a grasp
+        # planned from here needs no drive and no re-correction (PlanGrasp, Correct)
+        self.bb.set("orbit_pose", pose_of(self) if self.port.has_base() and len(stances) == 1
+                    else None)
         self.say(f"{len(images)} images", 1.0)

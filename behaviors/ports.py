@@ -36,9 +36,11 @@ class RobotPort(Protocol):
 
     def base_stop(self) -> None: ...
 
-    def base_fix(self, pose: tuple[float, float, float], covariance: ArrayLike) -> bool:
+    def base_fix(self, pose: tuple[float, float, float], covariance: ArrayLike
+                 ) -> tuple[float, float, float] | None:
         """Correct the base's pose estimate (the EKF) with a measurement of its pose in map
-        (x, y, θ; 3×3 covariance, m², rad²); False when the estimate refuses it (its
+        (x, y, θ; 3×3 covariance, m², rad²): the estimate after it (between the two, as
+        their covariances weigh them), or None when the estimate refuses it (its
         innovation beyond the χ² gate) or there is no base."""
 
     def has_camera(self) -> bool: ...

@@ -54,7 +54,10 @@ class PickSettings:
     orbit_min_distance: float = 0.12
     orbit_views_per_stance: int = 8
     orbit_stances: tuple[float, ...] = (0.0, 0.6, -0.6)
-    orbit_max_stances: int = 4  # with a known table: stances around it (behaviors/orbit_plan)
+    # with a known table: stances around it (behaviors/orbit_plan); one by default: every
+    # drive between stances turned the simulated base by degrees, and the stances' fits
+    # did not bring their surfaces together reliably (docs/app.md "What runs today")
+    orbit_max_stances: int = 1
     orbit_floor: float = 0.03  # m above the target that camera and tool point keep
     more_views: float = 1.5
     min_views: int = 8

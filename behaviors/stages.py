@@ -17,17 +17,21 @@ from py_trees.common import Access, Status
 from hardware.katana.model import Gripper
 
 from . import geometry as geo
-from .motions import arm_in_map, arrived, drive, fold_home, move, move_along, pose_of
+from .motions import arm_in_map, arrived, drive, fold_home, move, move_along, move_stepwise, pose_of
 from .pending import Outcome, ProcessJob
+from .settings import table_height
 from .stage import Script, Stage, StageFailed
 from .stances import stance_around, stance_for
 from .task import PickTask
-from .settings import table_height
 from .work import (
+    MIN_LIFT,
+    PlanarFit,
     PlannedGrasp,
     StanceSpec,
     along,
+    base_fix_covariance,
     build_cloud,
+    drive_clear,
     object_prior,
     plan_grasps,
     plan_with_stance,
@@ -94,6 +98,14 @@ class BuildModel(Stage):
         self.bb.set("cloud", self.require(out, "model_failed"))
 
 
+CORRECT_TURN_SIGMA = math.radians(0.3)
+"""rad: 1σ of the object's turn the re-correction's fit may find (Correct._look)."""
+
+STAYED = 0.005
+"""m and rad: a base within this of where it stood for a one-stance orbit has not moved
+since (PlanGrasp, Correct)."""
+
+
 class PlanGrasp(Stage):
     """Plans grasps on the model in a worker process. The stance is where the base will
     stand. With a base and a known table: the stop pose is chosen with the grasp around
@@ -103,8 +115,37 @@ class PlanGrasp(Stage):
     Grasps in `excluded` (failed before) are left out."""
 
     stage = "plan"
-    keys = {"cloud": R, "pose": R, "pose_cov": R, "orbit_cov": R, "target": R, "excluded": R,
-            "grasp": W, "stance": W, "task": R}
+    keys = {"cloud": R, "pose": R, "pose_cov": R, "orbit_cov": R, "orbit_pose": R,
+            "target": R, "excluded": R, "grasp": W, "stance": W, "task": R}
+
+    def _from_the_orbit(self, points: np.ndarray, normals: np.ndarray,
+                        here: tuple[float, float, float], p_now: np.ndarray) -> Script:
+        """Grasps from where the base stands when it has not moved since a one-stance
+        orbit (`orbit_pose`): the model is in that base's frame, so a grasp the arm reaches
+        from here needs no drive, whose odometry would turn the base by degrees (the
+        simulated base: 1–3 cm and 1–2° on a drive around the table) and call for a
+        re-correction on surfaces the orbit may not have seen. True when grasps were
+        found (`grasp`, `stance` set)."""
+        s = self.settings
+        at = self.get("orbit_pose")
+        if at is None or not arrived(here, tuple(at), STAYED, STAYED):
+            return False
+        from hardware.katana.kinematics import mount_pose
+
+        spec = StanceSpec(here, s.base_from_plate @ mount_pose(s.arm_model), p_now,
+                          np.eye(3) * s.model_sigma ** 2)
+        out = yield ProcessJob(plan_grasps, points, normals, table_height(s),
+                               arm_in_map(self, here), list(self.get("excluded", [])),
+                               s.planner_top, s.approach, min(s.lift, MIN_LIFT), spec,
+                               name="plan")
+        if not out.ok:
+            self.say(f"from the orbit's stance: {out.message}; choosing a stop pose", 0.3)
+            return False
+        grasps: list[PlannedGrasp] = out.value
+        self.bb.set("grasp", grasps[0])
+        self.bb.set("stance", here)
+        self.say(f"grasp from the orbit's stance (no drive): {grasps[0].summary()}", 1.0)
+        return True
 
     def _relative_cov(self) -> np.ndarray:
         """The base's pose covariance relative to the model (map, x y θ): the model was
@@ -129,11 +170,14 @@ class PlanGrasp(Stage):
             from hardware.katana.kinematics import mount_pose
 
             p_now = self._relative_cov()
+            stayed = yield from self._from_the_orbit(points, normals, here, p_now)
+            if stayed:
+                return
             job = ProcessJob(plan_with_stance, points, normals, s.table_footprint, here,
                              p_now, s.base_from_plate @ mount_pose(s.arm_model),
                              tuple(self.bb.get("target")), np.eye(3) * s.model_sigma ** 2,
                              list(self.get("excluded", [])), s.planner_top, s.approach,
-                             s.lift, task_place(self), name="plan")
+                             min(s.lift, MIN_LIFT), task_place(self), name="plan")
             out = yield job
             stance, grasps = self.require(out, "no_grasp")
             self.bb.set("grasp", grasps[0])
@@ -151,8 +195,8 @@ class PlanGrasp(Stage):
                               predict_covariance(p_now, here, stance),
                               np.eye(3) * s.model_sigma ** 2)
         job = ProcessJob(plan_grasps, points, normals, table, arm_in_map(self, stance),
-                         list(self.get("excluded", [])), s.planner_top, s.approach, s.lift,
-                         spec, name="plan")
+                         list(self.get("excluded", [])), s.planner_top, s.approach,
+                         min(s.lift, MIN_LIFT), spec, name="plan")
         out = yield job
         grasps: list[PlannedGrasp] = self.require(out, "no_grasp")
         self.bb.set("grasp", grasps[0])
@@ -227,8 +271,8 @@ class Correct(Stage):
     opening, else `unreachable` with the grasp excluded (docs/app.md)."""
 
     stage = "correct"
-    keys = {"grasp": W, "pose": R, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
-            "object_at": W, "map_fix": W}
+    keys = {"grasp": W, "pose": W, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
+            "object_at": W, "map_fix": W, "orbit_pose": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -249,14 +293,20 @@ class Correct(Stage):
         # the target as the robot sees it now (the model's frame corrected with the grasp)
         target = np.append(np.asarray(self.bb.get("target"), float), 1.0)
         fix = np.eye(4)  # the fit: the map as believed now → the model's map
-        if self.port.has_camera() and self.get("cloud") is not None:
+        here = pose_of(self)
+        at = self.get("orbit_pose")
+        if at is not None and arrived(here, tuple(at), STAYED, STAYED):
+            note = "the base has not moved since the orbit: the model is in its frame"
+            residual = s.registered_residual
+        elif self.port.has_camera() and self.get("cloud") is not None:
             fit = yield from self._reobserve()
             if isinstance(fit, str):
                 note = fit
             else:
-                pose, note = np.linalg.inv(fit[0]) @ pose, fit[1]
-                target = np.linalg.inv(fit[0]) @ target
-                fix = np.asarray(fit[0], float)
+                note = fit[1]
+                here, fix = self._fix_base(here, np.asarray(fit[0], float), fit[2], target)
+                pose = np.linalg.inv(fix) @ pose
+                target = np.linalg.inv(fix) @ target
                 # the fit's own 1σ along the pads' closing line at the grasp, at least the
                 # registered floor (the fit's covariance is optimistic: its residuals are
                 # correlated)
@@ -271,27 +321,52 @@ class Correct(Stage):
             raise self.fail("unreachable", f"{note}; the grasp ({width * 1000:.0f} mm) "
                             f"with ±{residual * 1000:.0f} mm of residual error does not fit "
                             f"the {opening * 1000:.0f} mm opening: re-planning")
-        here = pose_of(self)
         stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
         rc = recheck_grasp(pose, stance,
                            lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
-        q = geo.solve(rc.pose, arm_in_map(self), s.arm_model, grasp.joints)
+        arm = arm_in_map(self, here)
+        q = geo.solve(rc.pose, arm, s.arm_model, grasp.joints)
         q_pre = None if q is None else geo.solve(geo.backed_off(rc.pose, s.approach),
-                                                 arm_in_map(self), s.arm_model, q)
-        q_up = None if q is None else geo.solve(geo.raised(rc.pose, 0.03), arm_in_map(self),
-                                                s.arm_model, q)
+                                                 arm, s.arm_model, q)
+        q_up = None if q is None else geo.solve(geo.raised(rc.pose, MIN_LIFT),
+                                                arm, s.arm_model, q)
         if q is None or q_pre is None or q_up is None:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             raise self.fail("unreachable", "from where the base stopped the re-fitted "
                             "grasp, its pre-grasp or its lift has no IK solution: "
                             "re-planning without it")
+        logging.getLogger("behaviors").info(
+            "correct: grasp at %s with the base at %s", np.round(rc.pose[:3, 3], 4).tolist(),
+            np.round(here, 4).tolist())
         self.bb.set("grasp", replace(grasp, pose=rc.pose, joints=tuple(float(v) for v in q)))
         self.bb.set("object_at", target[:3])
         self.bb.set("map_fix", fix)
         self.say(f"{note}; grasp fitted to the arm (tilt {math.degrees(rc.tilt):.1f}°, "
-                 f"turn {math.degrees(rc.reaim):.1f}°)", 1.0)
+                 f"turn {math.degrees(rc.reaim):.1f}°) with the base at ({here[0]:.3f}, "
+                 f"{here[1]:.3f}, {here[2]:.3f})", 1.0)
+
+    def _fix_base(self, here: tuple[float, float, float], fit: np.ndarray,
+                  planar: PlanarFit | None,
+                  target: np.ndarray) -> tuple[tuple[float, float, float], np.ndarray]:
+        """The fit (the map as believed at `here` → the model's map) given to the EKF as a
+        measurement of the base's pose (`port.base_fix`, the fit's covariance as the
+        orbit's stances give theirs): the base pose believed from now on and the fix that
+        takes it to the model's map. So the re-plans after a refused grasp, the carry and
+        the place start from where the base is, not from the drive's drifted odometry.
+        Refused by the EKF: `here` and the fit itself."""
+        measured = geo.planar_pose(fit @ geo.se2(*here))
+        now = self.port.base_fix(measured, base_fix_covariance(
+            None if planar is None else planar.covariance, measured, target[:3]))
+        if now is None:
+            self.say("the base's estimate refused the fit (beyond its covariance): the "
+                     "grasp is moved instead", 0.5)
+            return here, fit
+        # the daemon writes `pose` before each tick; the stages after this one may run in
+        # this same tick and must not plan from the pose before the fix
+        self.bb.set("pose", now)
+        return now, geo.se2(*measured) @ np.linalg.inv(geo.se2(*now))
 
     def _reobserve(self) -> Script:
         """Wrist views of the model's centre from here, then the fit in a worker; when the
@@ -351,6 +426,12 @@ class Correct(Stage):
         cov = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
         floor = np.diag([s.prior_floor ** 2, s.prior_floor ** 2, s.prior_floor_angle ** 2])
         prior = object_prior(cov + floor, pose_of(self), np.asarray(points, float).mean(axis=0))
+        # the object's shift is fitted, its turn held to the odometry's: a partial model
+        # seen from another side pins its turn weakly (fits of 4–9° where the simulated
+        # base had turned by under 2°), and a turn of 2° moves the pads on a 12 cm object
+        # by 2 mm while a shift moves them all the way
+        prior[0, :] = prior[:, 0] = 0.0
+        prior[0, 0] = CORRECT_TURN_SIGMA ** 2
         job = ProcessJob(reobserve_correction, [f.image for f, _ in shots],
                          shots[0][0].intrinsics, np.stack([c for _, c in shots]), points,
                          normals, table_z, tuple(float(v) for v in centre), s.correct_roi,
@@ -396,8 +477,12 @@ class Approach(Stage):
         q_at = geo.solve(grasp.pose, arm, s.arm_model, grasp.joints)
         if q_pre is None or q_at is None:
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            here = pose_of(self)
+            logging.getLogger("behaviors").info("approach: grasp at %s",
+                                                np.round(grasp.pose[:3, 3], 4).tolist())
             raise self.fail("unreachable", "the grasp is out of the arm's reach from where "
-                            "the base stands")
+                            f"the base stands ({here[0]:.3f}, {here[1]:.3f}, {here[2]:.3f}), "
+                            f"pre-grasp {'reached' if q_pre is not None else 'not reached'}")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "arm_failed", "open the gripper")
         fraction = yield from _holding(self)
@@ -496,7 +581,7 @@ class Lift(Stage):
         # the planned lift height, or less when the corrected grasp leaves the arm less
         # room above it (the carry only needs the object clear of the table)
         arm = arm_in_map(self)
-        height = next((h for h in (s.lift, 0.07, 0.05, 0.03) if h <= s.lift
+        height = next((h for h in (s.lift, 0.07, 0.05, MIN_LIFT) if h <= s.lift
                        and geo.solve(geo.raised(grasp.pose, h), arm, s.arm_model,
                                      grasp.joints) is not None), None)
         if height is None:
@@ -516,15 +601,16 @@ class Lift(Stage):
 
 
 CARRY_RADIUS = 0.30
-"""m: how near the arm's axis the held object is drawn, straight and level, before the
-arm folds home: the fold is one joint move whose motors run at their own speeds, and from
-far out over the table it swings the object down through the table's top."""
+"""m: how near the arm's axis the held object is drawn, straight and level, for a drive
+to the place: the base's turns then sweep it through a small circle above the table's
+top, not far out over it."""
 
 
 class Carry(Stage):
-    """Carries the object: drawn level towards the arm (:data:`CARRY_RADIUS`), the arm
-    folds home; with a base and a place, the base drives to a stance beside the place
-    position. The gripper's encoder is read after the fold and after the drive: an object
+    """Carries the object: where the arm reaches the place from where the base stands,
+    it stays lifted; else it is drawn level towards the arm (:data:`CARRY_RADIUS`; folded
+    home only when the arm cannot draw it in) and the base drives to a stance beside the
+    place position. The gripper's encoder is read before and after the drive: an object
     lost on the way fails the task (grasp_slipped) instead of a place of nothing."""
 
     stage = "carry"
@@ -544,34 +630,58 @@ class Carry(Stage):
         task: PickTask = self.bb.get("task")
         lifted = self.get("lifted")
         grasp: PlannedGrasp = self.bb.get("grasp")
+        if task.place is not None and lifted is not None and \
+                _place_joints(self, task) is not None:
+            # no fold: folded home the hand hangs the object over the base and the arm's
+            # column, and the simulated box was knocked out of the pads there
+            self.say("the place is within reach from here: carried at the lift height", 1.0)
+            return
+        drawn_in = False
         if lifted is not None:
             arm = arm_in_map(self)
             at = np.asarray(lifted, float)
             towards = arm[:2, 3] - at[:2, 3]
             reach = float(np.linalg.norm(towards))
-            if reach > CARRY_RADIUS + 0.01:
+            drawn_in = reach <= CARRY_RADIUS + 0.01
+            if not drawn_in:
                 near = at.copy()
                 near[:2, 3] += towards / reach * (reach - CARRY_RADIUS)
                 q = geo.solve(at, arm, s.arm_model, grasp.joints)
                 try:
                     if q is not None:
                         yield from move_along(self, at, near, arm, q, "draw in for the carry")
+                        drawn_in = True
                 except StageFailed:
                     pass  # as far as the arm reaches on the line: fold from there
-        yield from move(self, s.home, "carry pose")
-        yield from self._still_held("while the arm folded for the carry")
+        if drawn_in:
+            # carried drawn in and level, above the table's top: folded home the hand
+            # hangs the object over the base and the arm's column, and the simulated box
+            # was knocked out of the pads there
+            self.say("carrying the object drawn in at the lift height", 0.3)
+            yield from self._still_held("while the arm drew it in")
+        else:
+            yield from move(self, s.home, "carry pose")
+            yield from self._still_held("while the arm folded for the carry")
         if task.place is not None and self.port.has_base():
             if _place_joints(self, task) is not None:
                 self.say("the place is within reach from here", 1.0)
                 return
             here = pose_of(self)
-            # the stance nearest the line from the place to here from where the arm
-            # reaches the place (the 5-DOF arm's reach depends on the bearing too)
-            stance = next((st for turn in CARRY_TURNS
-                           for st in [stance_around(_place_at(self, task), here, s.standoff,
-                                                    float(turn),
-                                                    table=s.table_footprint)]
-                           if _place_joints(self, task, st) is not None), None)
+            # first where the base stands now moved as the object is to be (the arm then
+            # sets it down as it took it, where its stand is clear of the table); else the
+            # stance nearest the line from the place to here from where the arm reaches the
+            # place (the 5-DOF arm's reach depends on the bearing too)
+            shift = _place_at(self, task)[:2] - np.asarray(
+                self.get("object_at", self.bb.get("target")), float)[:2]
+            moved = (here[0] + float(shift[0]), here[1] + float(shift[1]), here[2])
+            table = s.table_footprint
+            stance = next((st for st in [moved] if (table is None or drive_clear(st, st, table))
+                           and _place_joints(self, task, st) is not None), None)
+            stance = stance or next((st for turn in CARRY_TURNS
+                                     for st in [stance_around(_place_at(self, task), here,
+                                                              s.standoff, float(turn),
+                                                              table=table)]
+                                     if _place_joints(self, task, st) is not None), None)
             if stance is None:
                 raise self.fail("unreachable", "no stance around the table reaches the place")
             yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
@@ -643,15 +753,22 @@ class Place(Stage):
         if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
         q_above, q_at, at = joints
-        yield from move(self, q_above, "above the place")
+        yield from move_stepwise(self, q_above, "above the place")
         # straight down in short moves (one joint move swings the object through the top)
         yield from move_along(self, geo.raised(at, s.lift), at, arm_in_map(self), q_above,
                               "place")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "place_failed", "release")
         self.bb.set("holding", False)
-        yield from move_along(self, at, geo.backed_off(at, s.approach), arm_in_map(self),
-                              q_at, "retreat")
+        try:
+            yield from move_along(self, at, geo.backed_off(at, s.approach), arm_in_map(self),
+                                  q_at, "retreat")
+        except StageFailed as exc:
+            if exc.code != "unreachable":
+                raise
+            # the object stands where it was set down: the hand backs out as far as the
+            # arm reaches on the line and GoHome draws it up and folds
+            self.say(f"{exc.message}: backed out as far as the arm reaches", 1.0)
 
 
 class GoHome(Stage):

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from grasp.config import PlannerConfig
+
 from .pending import Failed, Progress
 
 
@@ -81,9 +83,8 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
         raise Failed("model_failed", str(exc)) from None
     points, normals = np.array(result.cloud.points), np.array(result.cloud.normals)
     if table_z is not None:
-        from perception.complete import complete_by_extrusion
-
         from grasp.cloud import OrientedCloud
+        from perception.complete import complete_by_extrusion
         from perception.pipeline import sectors
 
         done = complete_by_extrusion(points, normals, float(table_z))
@@ -386,6 +387,16 @@ tolerating this share of failed sigma points, each costing a re-plan in F3: the 
 stage re-checks the grasp after the drive and re-plans from where the base really is."""
 
 
+MIN_LIFT = 0.03
+"""m: the least the Lift stage raises the object (it lifts less than the planned height
+where the arm has no room above the grasp); the plan asks the arm to reach this lift."""
+
+PICK_PLANNER = PlannerConfig(table_clearance=0.006)
+"""The planner's parameters for the robot's picks: the hand's lowest corner 6 mm above
+the table (a simulated cube's grasp with the lower finger level with the top was set
+down at the place with that finger in the table: a motor crash on the retreat)."""
+
+
 def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                 arm_in_map: np.ndarray, excluded: Sequence[np.ndarray], top: int,
                 approach: float, lift: float, stance: StanceSpec | None,
@@ -399,23 +410,26 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
     from grasp import OrientedCloud, plan
     from grasp.cloud import CloudError
     from grasp.uncertainty import Stance
-    from hardware.katana.reach import KatanaReach
+    from hardware.katana.reach import F3Options, KatanaReach
 
     from .geometry import same_grasp
 
     say(0.05, f"planning on {len(points)} oriented points")
     try:
         cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
+        # the pre-grasp and the lift in the planner's reach term: a top list of grasps
+        # the arm reaches but cannot come in to or lift from leaves nothing to pick
         if stance is None:
-            reach = KatanaReach(np.asarray(arm_in_map, float))
+            reach = KatanaReach(np.asarray(arm_in_map, float),
+                                options=F3Options(approach=approach, lift=lift))
         else:
-            from hardware.katana.reach import F3Options
-
             reach = KatanaReach.at_stance(Stance(np.asarray(stance.eta, float),
                                                  stance.base_from_arm, stance.base_covariance,
                                                  stance.model_covariance),
-                                          options=F3Options(max_failed=stance.max_failed))
-        result = plan(cloud, table=table, reach=reach, top=4 * top + len(excluded))
+                                          options=F3Options(max_failed=stance.max_failed,
+                                                            approach=approach, lift=lift))
+        result = plan(cloud, PICK_PLANNER, table=table, reach=reach,
+                      top=4 * top + len(excluded))
     except (CloudError, ValueError) as exc:
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
     grasps = [g for g in result.grasps if not any(same_grasp(g.pose, e) for e in excluded)]
@@ -558,7 +572,7 @@ def _straight_in(start: Sequence[float], goal: tuple[float, float, float], table
         return None
     head = drive_route(start, pre, table, uncertainty=uncertainty)
     legs = [start, *head]
-    if not all(drive_clear(a, b, table) for a, b in zip(legs, legs[1:])):
+    if not all(drive_clear(a, b, table) for a, b in zip(legs, legs[1:], strict=False)):
         return None
     if not drive_clear(pre, goal, table, sweep=0.0):
         return None
@@ -594,7 +608,7 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     say(0.05, "grasp pool (no arm)")
     try:
         cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
-        pool = plan(cloud, table=float(table.center[2]), top=200)
+        pool = plan(cloud, PICK_PLANNER, table=float(table.center[2]), top=200)
     except (CloudError, ValueError) as exc:
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
     if not pool.grasps:
@@ -602,14 +616,17 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     top_of_table = TableTop((table.center[0], table.center[1]), tuple(table.size), 0.0,
                             float(table.center[2]))
     say(0.4, f"stop poses around the table for {len(pool.grasps)} grasps")
+    from hardware.katana.reach import F3Options
+
     search = prepare_stances(*pool_from_grasps(pool.grasps), top_of_table,
-                             np.asarray(target, float)[:2], KatanaStanceReach(table=top_of_table),
+                             np.asarray(target, float)[:2],
+                             KatanaStanceReach(options=F3Options(approach=approach, lift=lift),
+                                               table=top_of_table),
                              BaseGeometry(base_from_arm=np.asarray(base_from_arm, float)),
                              model_covariance)
     p0 = np.asarray(start_covariance, float)
-    from hardware.katana.reach import F3Options
-
-    tolerant = KatanaStanceReach(options=F3Options(max_failed=FALLBACK_FAILED),
+    tolerant = KatanaStanceReach(options=F3Options(max_failed=FALLBACK_FAILED,
+                                                   approach=approach, lift=lift),
                                  table=top_of_table)
     choice = search.choose(np.asarray(start, float),
                            lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8,

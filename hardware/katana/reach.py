@@ -68,6 +68,11 @@ class F3Options:
       then counts as a joint correction of ``failure_cost`` (rad; default 1 rad, about a
       re-plan), so that fewer failures always rank better.
     - ``link_clearance`` (m): with a table, how close the arm's links may come to it.
+    - ``approach`` / ``lift`` (m): the pre-grasp (this far back along the tool's z) and
+      the lift (this far up, +z of the poses' frame, map) that the arm must also reach at
+      the nominal stop pose; 0: not asked. A grasp the arm reaches but cannot come in to
+      or lift from is out of reach: the planner's best-first search then goes on to the
+      next instead of returning grasps that all fail as the pick moves through them.
     """
 
     spread: float = 2.0
@@ -78,6 +83,8 @@ class F3Options:
     max_failed: float = 0.0
     link_clearance: float = 0.02
     failure_cost: float = 1.0
+    approach: float = 0.0
+    lift: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("spread", "joint_scale"):
@@ -85,7 +92,7 @@ class F3Options:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"F3Options.{name} must be positive, got {v!r}")
         for name in ("reaim_limit", "tilt_limit", "max_failed", "link_clearance",
-                     "failure_cost"):
+                     "failure_cost", "approach", "lift"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"F3Options.{name} must be ≥ 0, got {v!r}")
@@ -181,7 +188,10 @@ class KatanaReach:
         """F3 (N,) for grasp poses (N, 4, 4) in C: 0/∞ on a fixed base, S_q/joint_scale
         (or ∞) with a stance."""
         if self.stance is None and self.table is None:
-            _, ok = self.solve(poses)
+            g = np.asarray(poses, dtype=np.float64)
+            q, ok = self.solve(g)
+            ok &= entry_and_lift(np.linalg.inv(self.cloud_from_base) @ g, q, self.options,
+                                 self.model)
             return np.where(ok, 0.0, np.inf)
         return self.detail(poses).f3
 
@@ -240,6 +250,24 @@ def links_hit_table(q: ArrayLike, map_from_arm: ArrayLike, table: TableTop, clea
     return np.any(near & low, axis=-1)
 
 
+def entry_and_lift(in_arm: F, q: F, options: F3Options, model: ArmModel) -> NDArray[np.bool_]:
+    """Whether the arm also reaches each grasp's pre-grasp and lift (``options.approach``,
+    ``options.lift``; grasp poses (N, 4, 4) in the arm's frame, whose z is the map's up,
+    solved (N, 5) NaN where not): True where neither is asked."""
+    ok = np.isfinite(q).all(axis=1)
+    for distance, along in ((options.approach, None), (options.lift, 2)):
+        if distance <= 0 or not ok.any():
+            continue
+        moved = np.array(in_arm[ok], dtype=np.float64)
+        if along is None:
+            moved[:, :3, 3] -= distance * moved[:, :3, 2]
+        else:
+            moved[:, 2, 3] += distance
+        idx = np.flatnonzero(ok)
+        ok[idx] = inverse_batch(moved, None, model)[1]
+    return ok
+
+
 def joint_corrections(
     poses: ArrayLike,
     eta: ArrayLike,
@@ -272,6 +300,8 @@ def joint_corrections(
     )
     if table is not None and n:
         ok0 &= ~links_hit_table(q0, map_from_arm, table, opt.link_clearance, model)
+    if n:
+        ok0 &= entry_and_lift(nominal, q0, opt, model)
         q0[~ok0] = np.nan
     f3 = np.where(ok0, 0.0, np.inf)
     zeros = np.zeros(n)

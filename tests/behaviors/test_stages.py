@@ -202,7 +202,7 @@ def test_stop_pose_chosen_with_the_grasp_around_a_known_table():
     """With the table known, the base's stop pose comes from grasp.stance (docs/f3.md):
     the base disc clear of the table, the grasp reachable from there with F3 at it."""
     from behaviors.geometry import xyz_yaw
-    from behaviors.work import TableSpec, plan_with_stance
+    from behaviors.work import MIN_LIFT, TableSpec, plan_with_stance
     from hardware.katana.kinematics import mount_pose
     from hardware.katana.model import default_model
 
@@ -211,7 +211,7 @@ def test_stop_pose_chosen_with_the_grasp_around_a_known_table():
     base_from_arm = xyz_yaw((0.1, 0.0, 0.237, 0.0)) @ mount_pose(default_model())
     eta, grasps = plan_with_stance(pts, nrm, TableSpec((1.0, 0.0, 0.40), (0.6, 0.8)),
                                    (0.0, 0.0, 0.0), np.diag([1e-4] * 3), base_from_arm, at,
-                                   np.eye(3) * 0.003 ** 2, [], 3, 0.08, 0.1, None,
+                                   np.eye(3) * 0.003 ** 2, [], 3, 0.08, MIN_LIFT, None,
                                    lambda f, m: None)
     outside_x = abs(eta[0] - 1.0) - 0.3 - 0.30
     outside_y = abs(eta[1] - 0.0) - 0.4 - 0.30

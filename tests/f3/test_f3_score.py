@@ -210,3 +210,25 @@ def test_links_that_dip_into_the_table_do_not_count(home):
     pts = link_points(dipping, KatanaReach(home.map_from_arm).model)
     assert pts.shape == (18, 3)
     np.testing.assert_allclose(pts[0], 0.0)
+
+
+def test_a_grasp_whose_pre_grasp_or_lift_is_out_of_reach_is_out_of_reach():
+    """The pre-grasp and the lift are part of the reach (F3Options.approach, lift): near
+    the edge of the workspace a grasp the arm reaches cannot be lifted 5 cm straight up,
+    and the planner must go on to another."""
+    stance = _stance()
+    mid = _in_map(stance, _horizontal(math.radians(60), math.radians(-30)))
+    edge = _in_map(stance, _horizontal(math.radians(12), math.radians(2)))  # 1.2 mm from reach
+    poses = np.concatenate([mid, edge])
+    for term in (KatanaReach(np.eye(4)), KatanaReach.at_stance(stance)):
+        assert np.isfinite(term.evaluate(poses)).all()
+    lifted = F3Options(lift=0.05)
+    for term in (KatanaReach(np.eye(4), options=lifted),
+                 KatanaReach.at_stance(stance, options=lifted)):
+        f3 = term.evaluate(poses)
+        assert np.isfinite(f3[0]) and f3[1] == math.inf
+    # the pre-grasp 8 cm back along a horizontal approach from the edge is nearer the arm
+    back = F3Options(approach=0.08)
+    assert np.isfinite(KatanaReach(np.eye(4), options=back).evaluate(edge)).all()
+    with pytest.raises(ValueError, match="lift"):
+        F3Options(lift=-0.01)
