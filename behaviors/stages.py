@@ -569,6 +569,13 @@ class CloseGripper(Stage):
         self.say(f"holding ({fraction:.2f} open)", 1.0)
 
 
+def lift_heights(lift: float) -> tuple[float, ...]:
+    """The heights (m) the object is lifted to and lowered from, highest first: the planned
+    `lift`, or less where the arm has no room above (down to `MIN_LIFT`, which the plan
+    asks the arm to reach)."""
+    return tuple(h for h in (lift, 0.07, 0.05, MIN_LIFT) if h <= lift) or (lift,)
+
+
 class Lift(Stage):
     """Lifts the object and checks it is still held (else grasp_slipped, grasp excluded)."""
 
@@ -581,9 +588,9 @@ class Lift(Stage):
         # the planned lift height, or less when the corrected grasp leaves the arm less
         # room above it (the carry only needs the object clear of the table)
         arm = arm_in_map(self)
-        height = next((h for h in (s.lift, 0.07, 0.05, MIN_LIFT) if h <= s.lift
-                       and geo.solve(geo.raised(grasp.pose, h), arm, s.arm_model,
-                                     grasp.joints) is not None), None)
+        height = next((h for h in lift_heights(s.lift)
+                       if geo.solve(geo.raised(grasp.pose, h), arm, s.arm_model,
+                                    grasp.joints) is not None), None)
         if height is None:
             raise self.fail("unreachable", "the lift pose is out of reach")
         # straight up in short moves: one joint move runs every motor at its own speed and
@@ -608,10 +615,11 @@ top, not far out over it."""
 
 class Carry(Stage):
     """Carries the object: where the arm reaches the place from where the base stands,
-    it stays lifted; else it is drawn level towards the arm (:data:`CARRY_RADIUS`; folded
-    home only when the arm cannot draw it in) and the base drives to a stance beside the
-    place position. The gripper's encoder is read before and after the drive: an object
-    lost on the way fails the task (grasp_slipped) instead of a place of nothing."""
+    it stays lifted; else it is drawn level towards the arm (:data:`CARRY_RADIUS`, as far
+    as the arm reaches on that line; folded home only when no lift was recorded) and the
+    base drives to a stance beside the place position. The gripper's encoder is read
+    before and after the drive: an object lost on the way fails the task (grasp_slipped)
+    instead of a place of nothing."""
 
     stage = "carry"
     keys = {"task": R, "pose": R, "pose_cov": R, "grasp": R, "target": R, "object_at": R,
@@ -636,28 +644,26 @@ class Carry(Stage):
             # column, and the simulated box was knocked out of the pads there
             self.say("the place is within reach from here: carried at the lift height", 1.0)
             return
-        drawn_in = False
         if lifted is not None:
+            # carried level above the table's top, drawn in as far as the arm reaches:
+            # folded home the hand hangs the object over the base and the arm's column,
+            # and the simulated box was knocked out of the pads there
             arm = arm_in_map(self)
             at = np.asarray(lifted, float)
             towards = arm[:2, 3] - at[:2, 3]
             reach = float(np.linalg.norm(towards))
-            drawn_in = reach <= CARRY_RADIUS + 0.01
-            if not drawn_in:
+            if reach > CARRY_RADIUS + 0.01:
                 near = at.copy()
                 near[:2, 3] += towards / reach * (reach - CARRY_RADIUS)
                 q = geo.solve(at, arm, s.arm_model, grasp.joints)
                 try:
                     if q is not None:
                         yield from move_along(self, at, near, arm, q, "draw in for the carry")
-                        drawn_in = True
-                except StageFailed:
-                    pass  # as far as the arm reaches on the line: fold from there
-        if drawn_in:
-            # carried drawn in and level, above the table's top: folded home the hand
-            # hangs the object over the base and the arm's column, and the simulated box
-            # was knocked out of the pads there
-            self.say("carrying the object drawn in at the lift height", 0.3)
+                except StageFailed as exc:
+                    if exc.code != "unreachable":
+                        raise
+                    self.say(f"{exc.message}: carried from as near as the arm reaches", 0.3)
+            self.say("carrying the object at the lift height", 0.3)
             yield from self._still_held("while the arm drew it in")
         else:
             yield from move(self, s.home, "carry pose")
@@ -702,10 +708,11 @@ CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=ab
 
 def _place_joints(stage: Stage, task: PickTask,
                   base_pose: tuple[float, float, float] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Joints above the place and at it, and the tool pose at it (map: the held grasp
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Joints above the place and at it, the tool pose at it (map: the held grasp
     moved to the place, turned about the vertical as the arm needs), with the base at
-    `base_pose` (default: where it stands); None when either is out of reach."""
+    `base_pose` (default: where it stands), and the height above it they were found at
+    (`lift_heights`); None when either is out of reach."""
     s = stage.settings
     grasp: PlannedGrasp = stage.bb.get("grasp")
     arm = arm_in_map(stage, base_pose)
@@ -723,10 +730,11 @@ def _place_joints(stage: Stage, task: PickTask,
         if not bool(fit.ok):
             continue
         at = arm @ np.asarray(fit.poses, float)
-        q_above = geo.solve(geo.raised(at, s.lift), arm, s.arm_model, grasp.joints)
-        q_at = None if q_above is None else geo.solve(at, arm, s.arm_model, q_above)
-        if q_above is not None and q_at is not None:
-            return q_above, q_at, at
+        for height in lift_heights(s.lift):  # from as high above it as the arm reaches
+            q_above = geo.solve(geo.raised(at, height), arm, s.arm_model, grasp.joints)
+            q_at = None if q_above is None else geo.solve(at, arm, s.arm_model, q_above)
+            if q_above is not None and q_at is not None:
+                return q_above, q_at, at, height
     return None
 
 
@@ -752,10 +760,10 @@ class Place(Stage):
         joints = _place_joints(self, task)
         if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
-        q_above, q_at, at = joints
+        q_above, q_at, at, height = joints
         yield from move_stepwise(self, q_above, "above the place")
         # straight down in short moves (one joint move swings the object through the top)
-        yield from move_along(self, geo.raised(at, s.lift), at, arm_in_map(self), q_above,
+        yield from move_along(self, geo.raised(at, height), at, arm_in_map(self), q_above,
                               "place")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "place_failed", "release")

@@ -391,10 +391,12 @@ MIN_LIFT = 0.03
 """m: the least the Lift stage raises the object (it lifts less than the planned height
 where the arm has no room above the grasp); the plan asks the arm to reach this lift."""
 
-PICK_PLANNER = PlannerConfig(table_clearance=0.006)
-"""The planner's parameters for the robot's picks: the hand's lowest corner 6 mm above
+PICK_PLANNER = PlannerConfig(table_clearance=0.010)
+"""The planner's parameters for the robot's picks: the hand's lowest corner 10 mm above
 the table (a simulated cube's grasp with the lower finger level with the top was set
-down at the place with that finger in the table: a motor crash on the retreat)."""
+down at the place with that finger in the table, a motor crash on the retreat; with
+6 mm, the re-correction's tilt of the grasp into the arm's plane, up to 5°, and the
+arm's own error put the fingers 0.6 mm into it on the approach)."""
 
 
 def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
@@ -579,6 +581,10 @@ def _straight_in(start: Sequence[float], goal: tuple[float, float, float], table
     return [*head, goal]
 
 
+RUNNER_UPS = 24
+"""Stop poses besides the best that `plan_with_stance` ranks by their leg and the place:
+a stop pose from where the arm also sets the object down needs no drive with it, and the
+odometry of a drive round the table put the simulated box down 6 cm from its place."""
 STANCE_TRIES = 4
 """Stop poses (best first) planned at before the plan gives up with no_grasp."""
 PLACE_REACH = 0.55
@@ -629,7 +635,8 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
                                                    approach=approach, lift=lift),
                                  table=top_of_table)
     choice = search.choose(np.asarray(start, float),
-                           lambda s, eta: predict_covariance(p0, s, eta), runner_ups=8,
+                           lambda s, eta: predict_covariance(p0, s, eta),
+                           runner_ups=RUNNER_UPS,
                            fallback=tolerant)
     if choice.best is None:
         raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
@@ -640,12 +647,20 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     options = (choice.best, *choice.runner_ups)
 
     def reaches(o: Any) -> bool:
+        """Whether the arm at the option's stop pose sets the object down at the place as
+        it took it (its grasp moved by place − target, and `lift` above that)."""
         if place is None:
             return True
-        from behaviors.geometry import se2
+        from hardware.katana.reach import KatanaReach
+
+        from .geometry import raised, se2
 
         arm = se2(*o.stance.eta) @ np.asarray(base_from_arm, float)
-        return math.dist(arm[:2, 3], np.asarray(place, float)[:2]) <= PLACE_REACH
+        if math.dist(arm[:2, 3], np.asarray(place, float)[:2]) > PLACE_REACH:
+            return False
+        at = np.array(o.pose, float)
+        at[:3, 3] += np.asarray(place, float) - np.asarray(target, float)
+        return bool(KatanaReach(arm).solve(np.stack([at, raised(at, lift)]))[1].all())
 
     clear = [o for o in options if drive_clear(start, o.stance.eta, table)]
     ranked = [o for o in clear if reaches(o)] + [o for o in clear if not reaches(o)]
