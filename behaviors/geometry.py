@@ -38,6 +38,18 @@ def planar_pose(transform: F) -> tuple[float, float, float]:
     return (float(t[0, 3]), float(t[1, 3]), math.atan2(float(t[1, 0]), float(t[0, 0])))
 
 
+def remaining_fix(fit: F, here: tuple[float, float, float],
+                  now: tuple[float, float, float]) -> F:
+    """What is left of a fit once the base's estimate has taken it: `fit` takes the map
+    as believed with the base at `here` to the model's map, so the base stands at
+    fit · se2(here) in the model's map; with the estimate now at `now` the fix from the
+    map as believed now to the model's map is se2(fit · se2(here)) · se2(now)⁻¹ (the
+    fit itself when `now` is `here`; the identity when the estimate took all of it).
+    A pose G of the model's map is inv(fix) · G in the map as believed now."""
+    measured = se2(*planar_pose(np.asarray(fit, dtype=np.float64) @ se2(*here)))
+    return measured @ np.linalg.inv(se2(*now))
+
+
 def xyz_yaw(values: ArrayLike) -> F:
     """4×4 of (x, y, z, yaw) m, rad."""
     x, y, z, yaw = (float(v) for v in values)
@@ -72,6 +84,24 @@ def solve(tool_in_map: F, arm_in_map: F, model: ArmModel, q_current: ArrayLike |
     """Joints (5, rad) putting the tool at `tool_in_map`, or None (out of reach, against
     the 5-DOF constraint, outside the joint limits)."""
     return inverse(np.linalg.inv(arm_in_map) @ tool_in_map, q_current, model)
+
+
+def solve_line(start: F, end: F, arm_in_map: F, model: ArmModel, q_start: ArrayLike | None,
+               step: float = 0.015) -> tuple[list[F], int]:
+    """Joints for the tool moved from pose `start` to `end` (map, `end`'s orientation) in
+    `n` waypoints at most `step` m apart, each solved on the last one's branch: (the
+    joints of the waypoints up to the first without a solution, n)."""
+    s, e = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    n = max(1, int(math.ceil(np.linalg.norm(e[:3, 3] - s[:3, 3]) / step)))
+    q, out = q_start, []
+    for k in range(1, n + 1):
+        pose = e.copy()
+        pose[:3, 3] = s[:3, 3] + (e[:3, 3] - s[:3, 3]) * k / n
+        q = solve(pose, arm_in_map, model, q)
+        if q is None:
+            break
+        out.append(q)
+    return out, n
 
 
 def placed(grasp_in_map: F, object_at: ArrayLike, place_at: ArrayLike) -> F:

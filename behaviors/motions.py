@@ -56,16 +56,12 @@ def move_along(stage: Stage, start: np.ndarray, end: np.ndarray, arm: np.ndarray
     """Move the tool from pose `start` to `end` (map, same orientation) along the line in
     moves of at most `step` m: a Katana move runs every motor at its own speed, so one
     long move leaves the line (docs/sim.md); each waypoint solved on the last one's
-    branch. StageFailed unreachable when a waypoint has no IK solution."""
-    s = stage.settings
-    n = max(1, int(math.ceil(np.linalg.norm(end[:3, 3] - start[:3, 3]) / step)))
-    q = q_start
-    for k in range(1, n + 1):
-        pose = np.array(end, dtype=float)
-        pose[:3, 3] = start[:3, 3] + (end[:3, 3] - start[:3, 3]) * k / n
-        q = geo.solve(pose, arm, s.arm_model, q)
-        if q is None:
-            raise stage.fail("unreachable", f"{what}: waypoint {k}/{n} out of reach")
+    branch. StageFailed unreachable, before any move, when a waypoint has no IK
+    solution."""
+    path, n = geo.solve_line(start, end, arm, stage.settings.arm_model, q_start, step)
+    if len(path) < n:  # refused before it moves
+        raise stage.fail("unreachable", f"{what}: waypoint {len(path) + 1}/{n} out of reach")
+    for q in path:
         yield from move(stage, q, what)
 
 
@@ -81,7 +77,6 @@ def fold_home(stage: Stage, what: str) -> Script:
     11 mm into the table's top (a motor crash) in the simulated robot."""
     from hardware.katana.kinematics import forward
 
-    from .stage import StageFailed
 
     s = stage.settings
     q = (stage.port.arm_state() or {}).get("joints")
@@ -92,11 +87,9 @@ def fold_home(stage: Stage, what: str) -> Script:
             up = geo.raised(tool, rise)
             if geo.solve(up, arm, s.arm_model, q) is None:
                 continue
-            try:
-                yield from move_along(stage, tool, up, arm, q, f"{what}: hand up")
-            except StageFailed as exc:
-                if exc.code != "unreachable":
-                    raise
+            path, _ = geo.solve_line(tool, up, arm, s.arm_model, q)
+            for q_step in path:  # as far up the line as the arm reaches
+                yield from move(stage, q_step, f"{what}: hand up")
             break
     yield from move(stage, s.home, what)
 

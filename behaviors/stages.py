@@ -32,6 +32,7 @@ from .work import (
     base_fix_covariance,
     build_cloud,
     drive_clear,
+    hand_clear_of_table,
     object_prior,
     plan_grasps,
     plan_with_stance,
@@ -101,6 +102,21 @@ class BuildModel(Stage):
 CORRECT_TURN_SIGMA = math.radians(0.3)
 """rad: 1σ of the object's turn the re-correction's fit may find (Correct._look)."""
 
+
+def relative_cov(stage: Stage) -> np.ndarray:
+    """The base's pose covariance relative to the model (map, x y θ): the model was
+    built from views the base took with the error it had then, so only what the
+    estimate lost since the orbit (`orbit_cov`) separates the base from the model
+    (the model's own error is F3's Σo). Without an orbit (a model supplied with the
+    task, in map): the whole covariance."""
+    p_now = np.asarray(stage.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
+    p_orbit = stage.get("orbit_cov")
+    if p_orbit is None:
+        return p_now
+    w, v = np.linalg.eigh(p_now - np.asarray(p_orbit, float).reshape(3, 3))
+    return (v * np.maximum(w, 0.0)) @ v.T
+
+
 STAYED = 0.005
 """m and rad: a base within this of where it stood for a one-stance orbit has not moved
 since (PlanGrasp, Correct)."""
@@ -147,18 +163,6 @@ class PlanGrasp(Stage):
         self.say(f"grasp from the orbit's stance (no drive): {grasps[0].summary()}", 1.0)
         return True
 
-    def _relative_cov(self) -> np.ndarray:
-        """The base's pose covariance relative to the model (map, x y θ): the model was
-        built from views the base took with the error it had then, so only what the
-        estimate lost since the orbit (`orbit_cov`) separates the base from the model
-        (the model's own error is F3's Σo). Without an orbit (a model supplied with the
-        task, in map): the whole covariance."""
-        p_now = np.asarray(self.get("pose_cov", np.zeros(9)), float).reshape(3, 3)
-        p_orbit = self.get("orbit_cov")
-        if p_orbit is None:
-            return p_now
-        w, v = np.linalg.eigh(p_now - np.asarray(p_orbit, float).reshape(3, 3))
-        return (v * np.maximum(w, 0.0)) @ v.T
 
     def script(self) -> Script:
         s = self.settings
@@ -169,7 +173,7 @@ class PlanGrasp(Stage):
         if self.port.has_base() and s.table_footprint is not None:
             from hardware.katana.kinematics import mount_pose
 
-            p_now = self._relative_cov()
+            p_now = relative_cov(self)
             stayed = yield from self._from_the_orbit(points, normals, here, p_now)
             if stayed:
                 return
@@ -190,7 +194,7 @@ class PlanGrasp(Stage):
             from hardware.base.ekf import predict_covariance
             from hardware.katana.kinematics import mount_pose
 
-            p_now = self._relative_cov()
+            p_now = relative_cov(self)
             spec = StanceSpec(stance, s.base_from_plate @ mount_pose(s.arm_model),
                               predict_covariance(p_now, here, stance),
                               np.eye(3) * s.model_sigma ** 2)
@@ -272,7 +276,7 @@ class Correct(Stage):
 
     stage = "correct"
     keys = {"grasp": W, "pose": W, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
-            "object_at": W, "map_fix": W, "orbit_pose": R}
+            "object_at": W, "map_fix": W, "orbit_pose": R, "orbit_cov": R}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -289,7 +293,11 @@ class Correct(Stage):
         grasp: PlannedGrasp = self.bb.get("grasp")
         pose = np.asarray(grasp.pose, float)
         note = "no view registration (no camera)"
-        residual = s.drive_residual
+        # without a fit: the EKF's own 1σ along the pads' closing line (after a drive round
+        # the table centimetres: approached blind, the pads struck a 12 mm book)
+        residual = max(s.drive_residual, along(object_prior(relative_cov(self), pose_of(self),
+                                                            pose[:3, 3]),
+                                               pose[:3, 3], pose[:3, 3], pose[:3, 0]))
         # the target as the robot sees it now (the model's frame corrected with the grasp)
         target = np.append(np.asarray(self.bb.get("target"), float), 1.0)
         fix = np.eye(4)  # the fit: the map as believed now → the model's map
@@ -326,6 +334,12 @@ class Correct(Stage):
                            lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
+        if not hand_clear_of_table(rc.pose, grasp.width, table_height(s)):
+            self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
+            raise self.fail("unreachable", "from where the base stopped the grasp fitted into "
+                            "the arm's plane (tilt "
+                            f"{math.degrees(rc.tilt):.1f}°, turn {math.degrees(rc.reaim):.1f}°) "
+                            "puts the hand too near the table: re-planning without it")
         arm = arm_in_map(self, here)
         q = geo.solve(rc.pose, arm, s.arm_model, grasp.joints)
         q_pre = None if q is None else geo.solve(geo.backed_off(rc.pose, s.approach),
@@ -366,7 +380,7 @@ class Correct(Stage):
         # the daemon writes `pose` before each tick; the stages after this one may run in
         # this same tick and must not plan from the pose before the fix
         self.bb.set("pose", now)
-        return now, geo.se2(*measured) @ np.linalg.inv(geo.se2(*now))
+        return now, geo.remaining_fix(fit, here, now)
 
     def _reobserve(self) -> Script:
         """Wrist views of the model's centre from here, then the fit in a worker; when the
@@ -656,13 +670,13 @@ class Carry(Stage):
                 near = at.copy()
                 near[:2, 3] += towards / reach * (reach - CARRY_RADIUS)
                 q = geo.solve(at, arm, s.arm_model, grasp.joints)
-                try:
-                    if q is not None:
-                        yield from move_along(self, at, near, arm, q, "draw in for the carry")
-                except StageFailed as exc:
-                    if exc.code != "unreachable":
-                        raise
-                    self.say(f"{exc.message}: carried from as near as the arm reaches", 0.3)
+                path, n = ([], 1) if q is None else geo.solve_line(at, near, arm,
+                                                                   s.arm_model, q)
+                if len(path) < n:
+                    self.say(f"drawn in {len(path)} of {n} steps: carried from as near as "
+                             "the arm reaches", 0.3)
+                for q_step in path:
+                    yield from move(self, q_step, "draw in for the carry")
             self.say("carrying the object at the lift height", 0.3)
             yield from self._still_held("while the arm drew it in")
         else:
@@ -732,9 +746,11 @@ def _place_joints(stage: Stage, task: PickTask,
         at = arm @ np.asarray(fit.poses, float)
         for height in lift_heights(s.lift):  # from as high above it as the arm reaches
             q_above = geo.solve(geo.raised(at, height), arm, s.arm_model, grasp.joints)
-            q_at = None if q_above is None else geo.solve(at, arm, s.arm_model, q_above)
-            if q_above is not None and q_at is not None:
-                return q_above, q_at, at, height
+            # the whole way down, as Place moves it, and back out after the release
+            down, n = ([], 1) if q_above is None else geo.solve_line(
+                geo.raised(at, height), at, arm, s.arm_model, q_above)
+            if len(down) == n:
+                return q_above, down[-1], at, height
     return None
 
 

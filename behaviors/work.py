@@ -84,13 +84,18 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
     points, normals = np.array(result.cloud.points), np.array(result.cloud.normals)
     if table_z is not None:
         from grasp.cloud import OrientedCloud
-        from perception.complete import complete_by_extrusion
+        from perception.complete import complete_by_extrusion, complete_by_revolution
         from perception.pipeline import sectors
 
         done = complete_by_extrusion(points, normals, float(table_z))
         points, normals = done.points, done.normals
         if done.added:
             say(0.97, f"completed {done.added} points below the top's unseen edges")
+        else:  # no top seen (a tall can): the sides' cylinder, if they are one
+            done = complete_by_revolution(points, normals, float(table_z))
+            points, normals = done.points, done.normals
+            if done.added:
+                say(0.97, f"completed {done.added} points of the sides' unseen arc")
         # the sides rule after the completion: the far side no view saw is its job
         facing = sectors(OrientedCloud(points, normals), np.array([0.0, 0.0, 1.0]))
         if facing < min_sectors:
@@ -708,7 +713,8 @@ def _option_grasp(option: Any, grasp: Any, arm_in_map: np.ndarray, table: Any,
     from .geometry import backed_off, raised, same_grasp
 
     pose = np.asarray(option.pose, float)
-    if any(same_grasp(pose, e) for e in excluded):
+    if any(same_grasp(pose, e) for e in excluded) or \
+            not hand_clear_of_table(pose, float(grasp.width), float(table.height)):
         return None
     reach = KatanaReach(np.asarray(arm_in_map, float), table=table)
     poses = np.stack([pose, backed_off(pose, approach), raised(pose, lift)])
@@ -717,6 +723,20 @@ def _option_grasp(option: Any, grasp: Any, arm_in_map: np.ndarray, table: Any,
         return None
     return PlannedGrasp(pose, float(grasp.width), float(option.score),
                         tuple(float(v) for v in q[0]))
+
+
+def hand_clear_of_table(pose: np.ndarray, width: float, table_z: float | None) -> bool:
+    """Whether the hand at the grasp `pose` (map) with the pads `width` m apart, and on
+    its way in from the pre-grasp, keeps the planner's clearance above the table top at
+    `table_z` (m; None: no table). A grasp turned into the arm's approach plane after
+    planning (by up to 15° about its closing line) swings the pads' ends down: the
+    slab-10's pads went 12 mm into the table."""
+    from grasp.collision import below_table
+
+    if table_z is None:
+        return True
+    return not bool(below_table(np.asarray(pose, float)[None], np.array([float(width)]),
+                                float(table_z), PICK_PLANNER)[0])
 
 
 @dataclass(frozen=True, eq=False)

@@ -113,3 +113,80 @@ def complete_by_extrusion(points: ArrayLike, normals: ArrayLike, table_z: float,
     wall = np.column_stack([xy[rows], bottom + k * opt.spacing])
     wall_n = np.column_stack([out[rows], np.zeros(len(rows))])
     return Completion(np.vstack([p, wall]), np.vstack([n, wall_n]), len(wall))
+
+
+@dataclass(frozen=True)
+class RevolutionOptions:
+    """``side_cos``: how near horizontal a normal must be to count as a side (|cos|
+    below); ``foot``: m above the table the side points start and the added wall stops;
+    ``min_side``: fewest side points; ``max_rms``: m, how near a vertical cylinder the
+    side points must lie; ``radius``: (least, most) m of the cylinder; ``min_arc``: rad,
+    the least arc about the axis the side points must span (a flat face fits a huge
+    circle, a narrow strip any); ``bin``: rad, the arc of one completion column;
+    ``spacing``: m between the added points along the height; ``top_share``: the side
+    points' height quantile the wall rises to."""
+
+    side_cos: float = 0.5
+    foot: float = 0.004
+    min_side: int = 100
+    max_rms: float = 0.002
+    radius: tuple[float, float] = (0.008, 0.045)
+    min_arc: float = np.radians(100.0)
+    bin: float = np.radians(5.0)
+    spacing: float = 0.003
+    top_share: float = 0.97
+
+
+def complete_by_revolution(points: ArrayLike, normals: ArrayLike, table_z: float,
+                           options: RevolutionOptions | None = None) -> Completion:
+    """The oriented cloud with a cylinder's unseen arc added, when the seen sides are a
+    vertical cylinder's: for a tall can or bottle whose top no view from beside the table
+    saw, `complete_by_extrusion` has no outline to extrude. The axis is where the side
+    points' normals meet (least squares in the table's plane), the radius their median
+    distance from it; accepted only when the points lie within `max_rms` of that
+    cylinder, face away from its axis and span `min_arc` about it — an assumption of this
+    project (a body of revolution) made only where the data look like one. Columns of
+    `bin` rad with no seen point get a wall from the table to the sides' height."""
+    opt = options or RevolutionOptions()
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1:] != (3,) or n.shape != p.shape:
+        raise ValueError("points and normals must be (N, 3) arrays of the same shape")
+    none = Completion(p, n, 0)
+    side = (np.abs(n[:, 2]) < opt.side_cos) & (p[:, 2] > table_z + opt.foot)
+    if side.sum() < opt.min_side:
+        return none
+    sp, sn = p[side, :2], n[side, :2]
+    sn = sn / np.maximum(np.linalg.norm(sn, axis=1, keepdims=True), 1e-12)
+    # the point c nearest every normal line p + t·n: (I − n nᵀ)(c − p) = 0 summed
+    proj = np.eye(2)[None] - sn[:, :, None] * sn[:, None, :]
+    a = proj.sum(axis=0)
+    if np.linalg.cond(a) > 1e6:
+        return none
+    centre = np.linalg.solve(a, np.einsum("nij,nj->i", proj, sp))
+    offset = sp - centre
+    dist = np.linalg.norm(offset, axis=1)
+    radius = float(np.median(dist))
+    if not opt.radius[0] <= radius <= opt.radius[1]:
+        return none
+    if float(np.sqrt(np.mean((dist - radius) ** 2))) > opt.max_rms:
+        return none
+    if np.mean(np.einsum("ni,ni->n", offset, sn) > 0) < 0.9:  # normals point outward
+        return none
+    angle = np.arctan2(offset[:, 1], offset[:, 0])
+    bins = int(round(2 * np.pi / opt.bin))
+    seen = np.zeros(bins, bool)
+    seen[np.floor((angle + np.pi) / (2 * np.pi) * bins).astype(np.int64) % bins] = True
+    if seen.sum() * (2 * np.pi / bins) < opt.min_arc or seen.all():
+        return none
+    free = np.flatnonzero(~seen)
+    theta = -np.pi + (free + 0.5) * (2 * np.pi / bins)
+    top = float(np.quantile(p[side, 2], opt.top_share))
+    heights = np.arange(table_z + opt.foot, top + 1e-9, opt.spacing)
+    if not len(heights):
+        return none
+    tt, zz = np.meshgrid(theta, heights, indexing="ij")
+    radial = np.column_stack([np.cos(tt.ravel()), np.sin(tt.ravel())])
+    wall = np.column_stack([centre + radius * radial, zz.ravel()])
+    wall_n = np.column_stack([radial, np.zeros(len(radial))])
+    return Completion(np.vstack([p, wall]), np.vstack([n, wall_n]), len(wall))

@@ -195,3 +195,25 @@ def test_a_stop_pose_keeps_its_own_grasp_when_reached_with_its_pre_grasp_and_lif
     back = se2(0.2 - 0.4 * math.cos(0.3), -0.1 - 0.4 * math.sin(0.3), 0.3)
     back[2, 3] = 0.45
     assert _option_grasp(option, grasp, back, far, [], 0.08, 0.1) is None
+
+
+@pytest.mark.parametrize("taken", [0.0, 0.6, 1.0])
+def test_the_fix_left_once_the_ekf_took_part_of_the_fit_keeps_the_grasp_on_the_base(taken):
+    """Correct gives its fit to the EKF; whatever share the EKF takes, the grasp moved
+    by the remaining fix stands where the fit put it relative to the base (the arm then
+    reaches it from the pose the EKF holds)."""
+    from behaviors.geometry import planar_pose, remaining_fix
+
+    here = (0.95, -0.74, 1.57)
+    fit = se2(0.012, -0.031, math.radians(1.5))  # believed map → model's map
+    measured = planar_pose(fit @ se2(*here))
+    now = tuple(h + taken * (m - h) for h, m in zip(here, measured, strict=True))
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.87, -0.115, 0.45)  # in the model's map
+    fix = remaining_fix(fit, here, now)
+    in_base = np.linalg.inv(se2(*now)) @ np.linalg.inv(fix) @ grasp
+    assert np.allclose(in_base, np.linalg.inv(se2(*measured)) @ grasp, atol=1e-12)
+    if taken == 0.0:
+        assert np.allclose(fix, fit, atol=1e-12)
+    if taken == 1.0:
+        assert np.allclose(fix, np.eye(4), atol=1e-12)
