@@ -37,6 +37,7 @@ from .work import (
     plan_grasps,
     plan_with_stance,
     reobserve_correction,
+    table_top,
 )
 
 R, W = Access.READ, Access.WRITE
@@ -153,7 +154,7 @@ class PlanGrasp(Stage):
         out = yield ProcessJob(plan_grasps, points, normals, table_height(s),
                                arm_in_map(self, here), list(self.get("excluded", [])),
                                s.planner_top, s.approach, min(s.lift, MIN_LIFT), spec,
-                               name="plan")
+                               s.table_footprint, name="plan")
         if not out.ok:
             self.say(f"from the orbit's stance: {out.message}; choosing a stop pose", 0.3)
             return False
@@ -200,7 +201,7 @@ class PlanGrasp(Stage):
                               np.eye(3) * s.model_sigma ** 2)
         job = ProcessJob(plan_grasps, points, normals, table, arm_in_map(self, stance),
                          list(self.get("excluded", [])), s.planner_top, s.approach,
-                         min(s.lift, MIN_LIFT), spec, name="plan")
+                         min(s.lift, MIN_LIFT), spec, s.table_footprint, name="plan")
         out = yield job
         grasps: list[PlannedGrasp] = self.require(out, "no_grasp")
         self.bb.set("grasp", grasps[0])
@@ -330,8 +331,10 @@ class Correct(Stage):
                             f"with ±{residual * 1000:.0f} mm of residual error does not fit "
                             f"the {opening * 1000:.0f} mm opening: re-planning")
         stance = F3Stance(np.asarray(here, float), s.base_from_plate @ mount_pose(s.arm_model))
+        top = table_top(s.table_footprint)  # links clear of the table from here too
         rc = recheck_grasp(pose, stance,
-                           lambda st: KatanaReach.at_stance(st, s.arm_model), 0.0, math.inf)
+                           lambda st: KatanaReach.at_stance(st, s.arm_model, table=top), 0.0,
+                           math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
         if not hand_clear_of_table(rc.pose, grasp.width, table_height(s)):

@@ -407,12 +407,13 @@ arm's own error put the fingers 0.6 mm into it on the approach)."""
 def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                 arm_in_map: np.ndarray, excluded: Sequence[np.ndarray], top: int,
                 approach: float, lift: float, stance: StanceSpec | None,
-                say: Progress) -> list[PlannedGrasp]:
+                table_spec: TableSpec | None, say: Progress) -> list[PlannedGrasp]:
     """Ranked grasps on the cloud (map) that the arm reaches from `arm_in_map` together
     with their pre-grasp (`approach` m back along the approach) and lift (`lift` m up)
     poses, without those `same_grasp` as an excluded pose. F3: with a `stance`, the full
     term (docs/f3.md: the joint correction the base's and the model's predicted errors
-    call for, `KatanaReach.at_stance`); without, the reach alone (a fixed base).
+    call for, `KatanaReach.at_stance`); without, the reach alone (a fixed base). With the
+    known table `table_spec`, the arm's links clear of it at the grasp and the pre-grasp.
     Failed("no_grasp", the planner's reason) when none is left."""
     from grasp import OrientedCloud, plan
     from grasp.cloud import CloudError
@@ -426,15 +427,20 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
         cloud = OrientedCloud(np.asarray(points, float), np.asarray(normals, float))
         # the pre-grasp and the lift in the planner's reach term: a top list of grasps
         # the arm reaches but cannot come in to or lift from leaves nothing to pick
+        # and with a known table the arm's links clear of it at the grasp and the
+        # pre-grasp (the wrist struck the table's top on a low approach)
+        top_of_table = table_top(table_spec)
         if stance is None:
             reach = KatanaReach(np.asarray(arm_in_map, float),
-                                options=F3Options(approach=approach, lift=lift))
+                                options=F3Options(approach=approach, lift=lift),
+                                table=top_of_table)
         else:
             reach = KatanaReach.at_stance(Stance(np.asarray(stance.eta, float),
                                                  stance.base_from_arm, stance.base_covariance,
                                                  stance.model_covariance),
                                           options=F3Options(max_failed=stance.max_failed,
-                                                            approach=approach, lift=lift))
+                                                            approach=approach, lift=lift),
+                                          table=top_of_table)
         result = plan(cloud, PICK_PLANNER, table=table, reach=reach,
                       top=4 * top + len(excluded))
     except (CloudError, ValueError) as exc:
@@ -458,6 +464,16 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                      "pre-grasp and lift poses")
     say(1.0, f"{len(out)} grasps, best F = {out[0].score:.2f}")
     return out
+
+
+def table_top(spec: TableSpec | None) -> Any:
+    """The known table as grasp.stance.TableTop (its footprint, top height; map), or None."""
+    if spec is None:
+        return None
+    from grasp.stance import TableTop
+
+    return TableTop((spec.center[0], spec.center[1]), tuple(spec.size), 0.0,
+                    float(spec.center[2]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -612,7 +628,7 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
     that stance. Failed("no_grasp", reason) when no stop pose works."""
     from grasp import OrientedCloud, plan
     from grasp.cloud import CloudError
-    from grasp.stance import BaseGeometry, TableTop, pool_from_grasps, prepare_stances
+    from grasp.stance import BaseGeometry, pool_from_grasps, prepare_stances
     from hardware.base.ekf import predict_covariance
     from hardware.katana.reach import KatanaStanceReach
 
@@ -624,8 +640,7 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
     if not pool.grasps:
         raise Failed("no_grasp", pool.reason or "no grasp on the model")
-    top_of_table = TableTop((table.center[0], table.center[1]), tuple(table.size), 0.0,
-                            float(table.center[2]))
+    top_of_table = table_top(table)
     say(0.4, f"stop poses around the table for {len(pool.grasps)} grasps")
     from hardware.katana.reach import F3Options
 
@@ -684,7 +699,7 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
         arm = se2(*eta) @ np.asarray(base_from_arm, float)
         try:
             grasps = plan_grasps(points, normals, float(table.center[2]), arm, excluded, top,
-                                 approach, lift, spec, say)
+                                 approach, lift, spec, table, say)
         except Failed as exc:
             # the search's own grasp for this stop pose: it was fitted into the arm's
             # plane there and reached; the planner's exact rotations at the stance may

@@ -250,21 +250,29 @@ def links_hit_table(q: ArrayLike, map_from_arm: ArrayLike, table: TableTop, clea
     return np.any(near & low, axis=-1)
 
 
-def entry_and_lift(in_arm: F, q: F, options: F3Options, model: ArmModel) -> NDArray[np.bool_]:
+def entry_and_lift(in_arm: F, q: F, options: F3Options, model: ArmModel,
+                   map_from_arm: F | None = None, table: TableTop | None = None
+                   ) -> NDArray[np.bool_]:
     """Whether the arm also reaches each grasp's pre-grasp and lift (``options.approach``,
     ``options.lift``; grasp poses (N, 4, 4) in the arm's frame, whose z is the map's up,
-    solved (N, 5) NaN where not): True where neither is asked."""
+    solved (N, 5) NaN where not): True where neither is asked. With a ``table`` (map) and
+    the arm's frames ``map_from_arm`` (N, 4, 4), the links at the pre-grasp must clear it
+    too: the approach comes in from there."""
     ok = np.isfinite(q).all(axis=1)
     for distance, along in ((options.approach, None), (options.lift, 2)):
         if distance <= 0 or not ok.any():
             continue
-        moved = np.array(in_arm[ok], dtype=np.float64)
+        idx = np.flatnonzero(ok)
+        moved = np.array(in_arm[idx], dtype=np.float64)
         if along is None:
             moved[:, :3, 3] -= distance * moved[:, :3, 2]
         else:
             moved[:, 2, 3] += distance
-        idx = np.flatnonzero(ok)
-        ok[idx] = inverse_batch(moved, None, model)[1]
+        q_moved, reached = inverse_batch(moved, None, model)
+        if along is None and table is not None and map_from_arm is not None:
+            reached &= ~links_hit_table(q_moved, np.asarray(map_from_arm)[idx], table,
+                                        options.link_clearance, model)
+        ok[idx] = reached
     return ok
 
 
@@ -301,7 +309,7 @@ def joint_corrections(
     if table is not None and n:
         ok0 &= ~links_hit_table(q0, map_from_arm, table, opt.link_clearance, model)
     if n:
-        ok0 &= entry_and_lift(nominal, q0, opt, model)
+        ok0 &= entry_and_lift(nominal, q0, opt, model, map_from_arm, table)
         q0[~ok0] = np.nan
     f3 = np.where(ok0, 0.0, np.inf)
     zeros = np.zeros(n)

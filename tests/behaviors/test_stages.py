@@ -130,7 +130,7 @@ def _reachable_grasp_pose(ctx):
 
     pts, nrm = _box_cloud([0.32, 0.0, 0.05])
     arm = map_from_arm((0, 0, 0), ctx.settings.base_from_plate, ctx.settings.arm_model)
-    return plan_grasps(pts, nrm, 0.05, arm, [], 3, 0.08, 0.1, None,
+    return plan_grasps(pts, nrm, 0.05, arm, [], 3, 0.08, 0.1, None, None,
                        lambda f, m: None)[0].pose
 
 
