@@ -25,6 +25,7 @@ from .stances import stance_around, stance_for
 from .task import PickTask
 from .work import (
     MIN_LIFT,
+    PICK_PLANNER,
     PlanarFit,
     PlannedGrasp,
     StanceSpec,
@@ -119,8 +120,19 @@ def relative_cov(stage: Stage) -> np.ndarray:
 
 
 STAYED = 0.005
-"""m and rad: a base within this of where it stood for a one-stance orbit has not moved
-since (PlanGrasp, Correct)."""
+"""m and rad: a base within this of where it stood for a one-stance orbit or when the
+re-correction fixed its pose has not moved since (PlanGrasp, Correct)."""
+
+
+def still_here(stage: Stage, here: tuple[float, float, float]) -> str | None:
+    """Since when the base at `here` has not moved in the model's frame: "the orbit"
+    (`orbit_pose`, a one-stance orbit), "its pose was fixed" (`fixed_at`, the last
+    re-correction's fix the EKF took), or None."""
+    for key, since in (("orbit_pose", "the orbit"), ("fixed_at", "its pose was fixed")):
+        at = stage.get(key)
+        if at is not None and arrived(here, tuple(at), STAYED, STAYED):
+            return since
+    return None
 
 
 class PlanGrasp(Stage):
@@ -133,19 +145,19 @@ class PlanGrasp(Stage):
 
     stage = "plan"
     keys = {"cloud": R, "pose": R, "pose_cov": R, "orbit_cov": R, "orbit_pose": R,
+            "fixed_at": R,
             "target": R, "excluded": R, "grasp": W, "stance": W, "task": R}
 
-    def _from_the_orbit(self, points: np.ndarray, normals: np.ndarray,
-                        here: tuple[float, float, float], p_now: np.ndarray) -> Script:
+    def _from_here(self, points: np.ndarray, normals: np.ndarray,
+                   here: tuple[float, float, float], p_now: np.ndarray) -> Script:
         """Grasps from where the base stands when it has not moved since a one-stance
-        orbit (`orbit_pose`): the model is in that base's frame, so a grasp the arm reaches
-        from here needs no drive, whose odometry would turn the base by degrees (the
-        simulated base: 1–3 cm and 1–2° on a drive around the table) and call for a
-        re-correction on surfaces the orbit may not have seen. True when grasps were
-        found (`grasp`, `stance` set)."""
+        orbit or since the re-correction fixed its pose (`still_here`): the model is in
+        that base's frame, so a grasp the arm reaches from here needs no drive, whose
+        odometry would turn the base by degrees (the simulated base: 1–3 cm and 1–2° on
+        a drive around the table) and call for a re-correction on surfaces the orbit may
+        not have seen. True when grasps were found (`grasp`, `stance` set)."""
         s = self.settings
-        at = self.get("orbit_pose")
-        if at is None or not arrived(here, tuple(at), STAYED, STAYED):
+        if still_here(self, here) is None:
             return False
         from hardware.katana.kinematics import mount_pose
 
@@ -156,12 +168,12 @@ class PlanGrasp(Stage):
                                s.planner_top, s.approach, min(s.lift, MIN_LIFT), spec,
                                s.table_footprint, name="plan")
         if not out.ok:
-            self.say(f"from the orbit's stance: {out.message}; choosing a stop pose", 0.3)
+            self.say(f"from where the base stands: {out.message}; choosing a stop pose", 0.3)
             return False
         grasps: list[PlannedGrasp] = out.value
         self.bb.set("grasp", grasps[0])
         self.bb.set("stance", here)
-        self.say(f"grasp from the orbit's stance (no drive): {grasps[0].summary()}", 1.0)
+        self.say(f"grasp from where the base stands (no drive): {grasps[0].summary()}", 1.0)
         return True
 
 
@@ -175,7 +187,7 @@ class PlanGrasp(Stage):
             from hardware.katana.kinematics import mount_pose
 
             p_now = relative_cov(self)
-            stayed = yield from self._from_the_orbit(points, normals, here, p_now)
+            stayed = yield from self._from_here(points, normals, here, p_now)
             if stayed:
                 return
             job = ProcessJob(plan_with_stance, points, normals, s.table_footprint, here,
@@ -277,7 +289,7 @@ class Correct(Stage):
 
     stage = "correct"
     keys = {"grasp": W, "pose": W, "pose_cov": R, "cloud": R, "excluded": W, "target": R,
-            "object_at": W, "map_fix": W, "orbit_pose": R, "orbit_cov": R}
+            "object_at": W, "map_fix": W, "orbit_pose": R, "orbit_cov": R, "fixed_at": W}
 
     def script(self) -> Script:
         if not self.port.has_base():
@@ -303,9 +315,9 @@ class Correct(Stage):
         target = np.append(np.asarray(self.bb.get("target"), float), 1.0)
         fix = np.eye(4)  # the fit: the map as believed now → the model's map
         here = pose_of(self)
-        at = self.get("orbit_pose")
-        if at is not None and arrived(here, tuple(at), STAYED, STAYED):
-            note = "the base has not moved since the orbit: the model is in its frame"
+        still = still_here(self, here)
+        if still is not None:
+            note = f"the base has not moved since {still}: the model is in its frame"
             residual = s.registered_residual
         elif self.port.has_camera() and self.get("cloud") is not None:
             fit = yield from self._reobserve()
@@ -337,7 +349,8 @@ class Correct(Stage):
                            math.inf)
         if rc.replan:
             raise self.fail("unreachable", f"from where the base stopped: {rc.reason}")
-        if not hand_clear_of_table(rc.pose, grasp.width, table_height(s)):
+        if not hand_clear_of_table(rc.pose, grasp.width, table_height(s),
+                                   PICK_PLANNER.table_clearance / 2):
             self.bb.set("excluded", [*self.get("excluded", []), grasp.pose])
             raise self.fail("unreachable", "from where the base stopped the grasp fitted into "
                             "the arm's plane (tilt "
@@ -383,6 +396,7 @@ class Correct(Stage):
         # the daemon writes `pose` before each tick; the stages after this one may run in
         # this same tick and must not plan from the pose before the fix
         self.bb.set("pose", now)
+        self.bb.set("fixed_at", now)
         return now, geo.remaining_fix(fit, here, now)
 
     def _reobserve(self) -> Script:
@@ -701,8 +715,9 @@ class Carry(Stage):
             stance = next((st for st in [moved] if (table is None or drive_clear(st, st, table))
                            and _place_joints(self, task, st) is not None), None)
             stance = stance or next((st for turn in CARRY_TURNS
+                                     for standoff in (s.standoff, *CARRY_STANDOFFS)
                                      for st in [stance_around(_place_at(self, task), here,
-                                                              s.standoff, float(turn),
+                                                              standoff, float(turn),
                                                               table=table)]
                                      if _place_joints(self, task, st) is not None), None)
             if stance is None:
@@ -718,6 +733,11 @@ def _place_at(stage: Stage, task: PickTask) -> np.ndarray:
     fix = np.asarray(stage.get("map_fix", np.eye(4)), float)
     return (np.linalg.inv(fix) @ np.append(np.asarray(task.place, float), 1.0))[:3]
 
+
+CARRY_STANDOFFS = (0.35, 0.55, 0.65)
+"""m: the other distances from the place tried for the carry's stance: the held grasp
+may need the arm nearer or farther than `standoff` (a box held at its end by a grasp
+taken 0.64 m from base_link)."""
 
 CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=abs))
 """rad: the turns about the place tried for the carry's stance, smallest first."""

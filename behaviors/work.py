@@ -91,11 +91,12 @@ def build_cloud(images: Sequence[np.ndarray], names: Sequence[str], intrinsics: 
         points, normals = done.points, done.normals
         if done.added:
             say(0.97, f"completed {done.added} points below the top's unseen edges")
-        else:  # no top seen (a tall can): the sides' cylinder, if they are one
-            done = complete_by_revolution(points, normals, float(table_z))
-            points, normals = done.points, done.normals
-            if done.added:
-                say(0.97, f"completed {done.added} points of the sides' unseen arc")
+        # a top seen only in part or not at all (a tall can): the sides' cylinder, if they
+        # are one, where neither a view nor the extrusion put a wall
+        done = complete_by_revolution(points, normals, float(table_z))
+        points, normals = done.points, done.normals
+        if done.added:
+            say(0.97, f"completed {done.added} points of the sides' unseen arc")
         # the sides rule after the completion: the far side no view saw is its job
         facing = sectors(OrientedCloud(points, normals), np.array([0.0, 0.0, 1.0]))
         if facing < min_sectors:
@@ -445,7 +446,11 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                       top=4 * top + len(excluded))
     except (CloudError, ValueError) as exc:
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
-    grasps = [g for g in result.grasps if not any(same_grasp(g.pose, e) for e in excluded)]
+    # the grasps that hold the object near its centre of mass first, in their own order
+    held = hold_torques(result) <= MAX_HOLD_TORQUE
+    order = sorted(range(len(result.grasps)), key=lambda i: not held[i])
+    grasps = [result.grasps[i] for i in order
+              if not any(same_grasp(result.grasps[i].pose, e) for e in excluded)]
     if not grasps:
         reason = result.reason or (f"every feasible grasp ({len(result.grasps)}) already "
                                    "failed" if result.grasps else "no feasible grasp")
@@ -464,6 +469,30 @@ def plan_grasps(points: np.ndarray, normals: np.ndarray, table: float | None,
                      "pre-grasp and lift poses")
     say(1.0, f"{len(out)} grasps, best F = {out[0].score:.2f}")
     return out
+
+
+ASSUMED_DENSITY = 700.0
+"""kg/m³: what the pick assumes an unseen object weighs per volume of its model (its
+mass is not known; household objects are mostly 300–1200)."""
+MAX_HOLD_TORQUE = 0.05
+"""N·m: the most gravity may twist a held object about the pads' line. The simulated
+box (0.15 kg) held by its end, 66 mm from its centre (≈ 0.1 N·m), crept round the pads
+and fell out while the arm drew it in; held 2 cm off centre it was carried and placed."""
+
+
+def hold_torques(result: Any) -> np.ndarray:
+    """The gravity torque (N·m) about each planned grasp's closing line (result:
+    grasp.PlanResult, map frame, gravity −z) of the model's solid at
+    :data:`ASSUMED_DENSITY`: the grasp's F2 says how unbalanced a grasp is, not how
+    heavy the part outside it."""
+    solid = np.asarray(result.model.solid_centres, float)
+    if not len(result.grasps) or not len(solid):
+        return np.zeros(len(result.grasps))
+    mass = ASSUMED_DENSITY * len(solid) * float(result.model.voxel_size) ** 3
+    lever = solid.mean(axis=0)[None] - np.stack([g.contact_point for g in result.grasps])
+    axis = np.stack([np.asarray(g.pose, float)[:3, 0] for g in result.grasps])
+    moment = np.einsum("ni,ni->n", np.cross(lever, [0.0, 0.0, -1.0]), axis)
+    return mass * 9.81 * np.abs(moment)
 
 
 def table_top(spec: TableSpec | None) -> Any:
@@ -640,24 +669,34 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
         raise Failed("no_grasp", f"the model cannot be planned on: {exc}") from None
     if not pool.grasps:
         raise Failed("no_grasp", pool.reason or "no grasp on the model")
+    held = hold_torques(pool) <= MAX_HOLD_TORQUE
     top_of_table = table_top(table)
-    say(0.4, f"stop poses around the table for {len(pool.grasps)} grasps")
     from hardware.katana.reach import F3Options
 
-    search = prepare_stances(*pool_from_grasps(pool.grasps), top_of_table,
-                             np.asarray(target, float)[:2],
-                             KatanaStanceReach(options=F3Options(approach=approach, lift=lift),
-                                               table=top_of_table),
-                             BaseGeometry(base_from_arm=np.asarray(base_from_arm, float)),
-                             model_covariance)
     p0 = np.asarray(start_covariance, float)
     tolerant = KatanaStanceReach(options=F3Options(max_failed=FALLBACK_FAILED,
                                                    approach=approach, lift=lift),
                                  table=top_of_table)
-    choice = search.choose(np.asarray(start, float),
-                           lambda s, eta: predict_covariance(p0, s, eta),
-                           runner_ups=RUNNER_UPS,
-                           fallback=tolerant)
+    # first the grasps that hold the object near its centre of mass, then all of them
+    balanced = tuple(g for g, ok in zip(pool.grasps, held, strict=True) if ok)
+    for candidates in ((balanced, pool.grasps) if 0 < len(balanced) < len(pool.grasps)
+                       else (pool.grasps,)):
+        say(0.4, f"stop poses around the table for {len(candidates)} grasps")
+        search = prepare_stances(*pool_from_grasps(candidates), top_of_table,
+                                 np.asarray(target, float)[:2],
+                                 KatanaStanceReach(options=F3Options(approach=approach,
+                                                                     lift=lift),
+                                                   table=top_of_table),
+                                 BaseGeometry(base_from_arm=np.asarray(base_from_arm, float)),
+                                 model_covariance)
+        choice = search.choose(np.asarray(start, float),
+                               lambda s, eta: predict_covariance(p0, s, eta),
+                               runner_ups=RUNNER_UPS, fallback=tolerant)
+        if choice.best is not None:
+            break
+        if candidates is balanced:
+            say(0.4, f"no stop pose reaches a grasp within {MAX_HOLD_TORQUE:g} N·m of the "
+                "object's centre of mass: trying the others")
     if choice.best is None:
         raise Failed("no_grasp", choice.reason or "no stop pose reaches a grasp")
     # the first option whose straight leg keeps the base off the table (its legs, the
@@ -704,7 +743,7 @@ def plan_with_stance(points: np.ndarray, normals: np.ndarray, table: TableSpec,
             # the search's own grasp for this stop pose: it was fitted into the arm's
             # plane there and reached; the planner's exact rotations at the stance may
             # all miss the plane by a few degrees
-            own = _option_grasp(option, pool.grasps[option.grasp], arm, top_of_table,
+            own = _option_grasp(option, candidates[option.grasp], arm, top_of_table,
                                 excluded, approach, lift)
             if own is None:
                 failed = exc
@@ -740,18 +779,23 @@ def _option_grasp(option: Any, grasp: Any, arm_in_map: np.ndarray, table: Any,
                         tuple(float(v) for v in q[0]))
 
 
-def hand_clear_of_table(pose: np.ndarray, width: float, table_z: float | None) -> bool:
+def hand_clear_of_table(pose: np.ndarray, width: float, table_z: float | None,
+                        clearance: float = PICK_PLANNER.table_clearance) -> bool:
     """Whether the hand at the grasp `pose` (map) with the pads `width` m apart, and on
-    its way in from the pre-grasp, keeps the planner's clearance above the table top at
-    `table_z` (m; None: no table). A grasp turned into the arm's approach plane after
-    planning (by up to 15° about its closing line) swings the pads' ends down: the
-    slab-10's pads went 12 mm into the table."""
+    its way in from the pre-grasp, keeps `clearance` m (default: the planner's) above the
+    table top at `table_z` (m; None: no table). A grasp turned into the arm's approach
+    plane after planning (by up to 15° about its closing line) swings the pads' ends
+    down: the slab-10's pads went 12 mm into the table. The re-correction's re-check
+    allows half the planner's (its small tilts of a planned grasp ate the rest)."""
+    from dataclasses import replace
+
     from grasp.collision import below_table
 
     if table_z is None:
         return True
+    config = replace(PICK_PLANNER, table_clearance=float(clearance))
     return not bool(below_table(np.asarray(pose, float)[None], np.array([float(width)]),
-                                float(table_z), PICK_PLANNER)[0])
+                                float(table_z), config)[0])
 
 
 @dataclass(frozen=True, eq=False)
