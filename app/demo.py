@@ -35,6 +35,9 @@ from typing import Any
 STAGES = ("receive", "drive", "orbit", "model", "plan", "correct", "approach", "grasp",
           "lift", "carry", "place", "home")
 PLACE_SHIFT = 0.12  # m along the table edge from the object to the default place target
+DEMO_OBJECT = "cube-40"
+"""The object the demo picks when none is named: the one the simulated-pick benchmark
+placed most often (docs/app.md "What runs today"); any other is `--object NAME`."""
 START_TIMEOUT = 120.0  # s of wall time for the simulated robot to come up
 STALE = 3.0  # s without a driver state before the daemon calls it hung (default 1 s): on
 # a loaded machine the simulated arm's 50 Hz node falls a second behind now and then
@@ -365,7 +368,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                        description="pick an object in the simulated world and place it")
     ap.add_argument("--sim", action="store_true", required=True,
                     help="the simulated robot (the only one this demo drives)")
-    ap.add_argument("--object", help="the object on the table (sim_stubs.world.OBJECT_NAMES)")
+    ap.add_argument("--object", default=DEMO_OBJECT,
+                    help=f"the object on the table (sim_stubs.world.OBJECT_NAMES; default "
+                    f"{DEMO_OBJECT})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--time-scale", type=float, default=5.0,
                     help="simulated seconds per wall second (default 5)")

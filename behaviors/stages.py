@@ -644,6 +644,17 @@ to the place: the base's turns then sweep it through a small circle above the ta
 top, not far out over it."""
 
 
+def still_held(stage: Stage, when: str) -> Script:
+    """Reads the gripper's encoder: StageFailed grasp_slipped (`holding` False) when it
+    closed on nothing, `when` saying where the object was lost."""
+    fraction = yield from _holding(stage)
+    if fraction <= stage.settings.empty_fraction:
+        stage.bb.set("holding", False)
+        raise stage.fail("grasp_slipped", f"the object was lost {when} (the gripper "
+                         f"closed to {fraction:.2f} open): it is no longer where the model"
+                         " says; a new pick is needed")
+
+
 class Carry(Stage):
     """Carries the object: where the arm reaches the place from where the base stands,
     it stays lifted; else it is drawn level towards the arm (:data:`CARRY_RADIUS`, as far
@@ -655,14 +666,6 @@ class Carry(Stage):
     stage = "carry"
     keys = {"task": R, "pose": R, "pose_cov": R, "grasp": R, "target": R, "object_at": R,
             "map_fix": R, "lifted": R, "holding": W}
-
-    def _still_held(self, when: str) -> Script:
-        fraction = yield from _holding(self)
-        if fraction <= self.settings.empty_fraction:
-            self.bb.set("holding", False)
-            raise self.fail("grasp_slipped", f"the object was lost {when} (the gripper "
-                            f"closed to {fraction:.2f} open): it is no longer where the model"
-                            " says; a new pick is needed")
 
     def script(self) -> Script:
         s = self.settings
@@ -695,10 +698,10 @@ class Carry(Stage):
                 for q_step in path:
                     yield from move(self, q_step, "draw in for the carry")
             self.say("carrying the object at the lift height", 0.3)
-            yield from self._still_held("while the arm drew it in")
+            yield from still_held(self, "while the arm drew it in")
         else:
             yield from move(self, s.home, "carry pose")
-            yield from self._still_held("while the arm folded for the carry")
+            yield from still_held(self, "while the arm folded for the carry")
         if task.place is not None and self.port.has_base():
             if _place_joints(self, task) is not None:
                 self.say("the place is within reach from here", 1.0)
@@ -723,7 +726,7 @@ class Carry(Stage):
             if stance is None:
                 raise self.fail("unreachable", "no stance around the table reaches the place")
             yield from drive(self, stance, s.timeouts["carry"], "drive to the place")
-            yield from self._still_held("during the drive to the place")
+            yield from still_held(self, "during the drive to the place")
 
 
 def _place_at(stage: Stage, task: PickTask) -> np.ndarray:
@@ -745,11 +748,11 @@ CARRY_TURNS = np.array(sorted(np.radians(np.arange(-150.0, 151.0, 15.0)), key=ab
 
 def _place_joints(stage: Stage, task: PickTask,
                   base_pose: tuple[float, float, float] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
-    """Joints above the place and at it, the tool pose at it (map: the held grasp
-    moved to the place, turned about the vertical as the arm needs), with the base at
-    `base_pose` (default: where it stands), and the height above it they were found at
-    (`lift_heights`); None when either is out of reach."""
+                  ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, float] | None:
+    """Joints above the place and of the waypoints straight down to it, the tool pose at
+    it (map: the held grasp moved to the place, turned about the vertical as the arm
+    needs), with the base at `base_pose` (default: where it stands), and the height above
+    it they were found at (`lift_heights`); None when any is out of reach."""
     s = stage.settings
     grasp: PlannedGrasp = stage.bb.get("grasp")
     arm = arm_in_map(stage, base_pose)
@@ -773,7 +776,7 @@ def _place_joints(stage: Stage, task: PickTask,
             down, n = ([], 1) if q_above is None else geo.solve_line(
                 geo.raised(at, height), at, arm, s.arm_model, q_above)
             if len(down) == n:
-                return q_above, down[-1], at, height
+                return q_above, down, at, height
     return None
 
 
@@ -799,11 +802,16 @@ class Place(Stage):
         joints = _place_joints(self, task)
         if joints is None:
             raise self.fail("unreachable", "the place position is out of the arm's reach")
-        q_above, q_at, at, height = joints
+        q_above, down, at, _ = joints
         yield from move_stepwise(self, q_above, "above the place")
-        # straight down in short moves (one joint move swings the object through the top)
-        yield from move_along(self, geo.raised(at, height), at, arm_in_map(self), q_above,
-                              "place")
+        # straight down in short moves (one joint move swings the object through the top),
+        # on the joints found for it: re-solved after the transfer, the base's estimate
+        # moved by millimetres as the arm swung and a way at the edge of the reach failed
+        for q in down:
+            yield from move(self, q, "place")
+        q_at = down[-1]
+        # a task that says placed must have held the object down to the place
+        yield from still_held(self, "on the way to the place")
         out = yield self.port.arm_gripper(False, s.move_timeout)
         self.require(out, "place_failed", "release")
         self.bb.set("holding", False)

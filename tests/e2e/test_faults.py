@@ -18,11 +18,11 @@ import pytest
 from .conftest import pose_of, still_after, until
 
 DRIFT_MODEL = (
-    "measured 2026-12-22 with --runxfail: after the 5 cm slip the task says succeeded "
-    "with the box never touched (unexplained: a silent wrong success), and in the slip "
-    "test the first grasp closes on nothing although the re-correction fitted 97 % of "
-    "its points within 4 mm; not run in the suite (minutes of a known failure): pytest "
-    "--runxfail runs it")
+    "measured 2026-12-22 (evening) with --runxfail: after the 5 cm slip the pick of the "
+    "pill bottle (its true model supplied) ends aborted in the Correct stage, and in the "
+    "slip test no re-plan follows the lift within 120 s (the box); the earlier silent "
+    "success (box never touched) is gone: the task aborted at the carry; not run in the "
+    "suite (minutes of a known failure): pytest --runxfail runs it")
 
 SCALE = 5.0  # emulated seconds per wall second
 STILL = 1e-4  # m or rad: nothing moves
@@ -134,7 +134,7 @@ def test_stalled_base_fails_the_drive_and_the_base_stands(sim_robot) -> None:
 
 @pytest.mark.xfail(reason=DRIFT_MODEL, run=False, strict=False)
 def test_odometry_drifting_5_cm_is_re_corrected_and_the_grasp_holds(sim_robot) -> None:
-    e2e = sim_robot("box", 0, time_scale=SCALE, name="drift")
+    e2e = sim_robot("pill-bottle", 0, time_scale=SCALE, name="drift")
     task = e2e.pick()
     e2e.wait_stage(task, "plan", 180.0)
     # the drive to the stop pose: the wheels slip 5 cm sideways, the encoders see nothing
