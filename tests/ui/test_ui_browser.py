@@ -200,13 +200,20 @@ def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
     shot(page, "follow")
     if page.locator("#orbit img").count() > 0:  # tap where the object's foot is in an
         obj = robot.world()["objects"][0]["position"]  # orbit image (its pose as believed)
-        page.locator("#orbit img").first.click()
         camera = tid(page, "camera")
-        meta = json.loads(camera.get_attribute("data-meta") or "{}")
-        pose = np.asarray(meta["map_from_camera"], float).reshape(4, 4)
-        local = pose[:3, :3].T @ (np.asarray(obj, float) - pose[:3, 3])
-        u = meta["fx"] * local[0] / local[2] + meta["cx"]
-        v = meta["fy"] * local[1] / local[2] + meta["cy"]
+        # the first orbit image whose view has the object's foot inside it (a close view
+        # of the one stance may show only its top)
+        for i in range(page.locator("#orbit img").count()):
+            page.locator("#orbit img").nth(i).click()
+            meta = json.loads(camera.get_attribute("data-meta") or "{}")
+            pose = np.asarray(meta["map_from_camera"], float).reshape(4, 4)
+            local = pose[:3, :3].T @ (np.asarray(obj, float) - pose[:3, 3])
+            u = meta["fx"] * local[0] / local[2] + meta["cx"]
+            v = meta["fy"] * local[1] / local[2] + meta["cy"]
+            if local[2] > 0 and 5 <= u < meta["width"] - 5 and 5 <= v < meta["height"] - 5:
+                break
+        else:
+            pytest.fail(f"no orbit image shows the object's foot at {obj}")
         box = camera.bounding_box()
         before = text(page, "pick-text")
         page.mouse.click(box["x"] + (u + 0.5) * box["width"] / meta["width"],
