@@ -200,10 +200,16 @@ def test_pick_followed_to_its_end(page: Page, robot: SimDaemon) -> None:
     shot(page, "follow")
     if page.locator("#orbit img").count() > 0:  # tap where the object's foot is in an
         obj = robot.world()["objects"][0]["position"]  # orbit image (its pose as believed)
+        # once the pick is over: each new wrist image (the orbit's, the re-correction's)
+        # replaces the one on the Pick screen, and a tap resolved on a newer image than the
+        # one measured here lands elsewhere
+        wait_until(lambda: (robot.query(f"task/status/{task}") or {}).get("state") in FINAL,
+                   150.0, "the pick's end")
         camera = tid(page, "camera")
-        # the first orbit image whose view has the object's foot inside it (a close view
-        # of the one stance may show only its top)
+        # the newest orbit image whose view has the object's foot inside it (a close view
+        # may show only its top); a click shows it on the Pick screen
         for i in range(page.locator("#orbit img").count()):
+            tid(page, "tab-follow").click()
             page.locator("#orbit img").nth(i).click()
             meta = json.loads(camera.get_attribute("data-meta") or "{}")
             pose = np.asarray(meta["map_from_camera"], float).reshape(4, 4)
