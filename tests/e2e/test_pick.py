@@ -12,11 +12,11 @@ import pytest
 from app.demo import main, run_pick
 
 ATTEMPTS = 2
-"""Picks of each object the test allows: the benchmarks placed these two objects in 6 of
-8 picks on 2026-12-22 (docs/app.md "What runs today"; the other two were motor crashes on
-the approach, a finger on the cube and the pads on the table). A second fresh pick keeps
-a one-in-four failure from blocking the suite while two failures in a row still fail
-it; each failed attempt is printed."""
+"""Picks of each object the test allows: the benchmarks placed these two objects in 9 of
+12 picks on 2026-12-22 (seeds 0–4, docs/app.md "What runs today"; the other three were
+motor crashes on the approach, a finger on the cube or the pads on the table). A second
+fresh pick keeps a one-in-four failure from blocking the suite while two failures in a
+row still fail it; each failed attempt is printed."""
 
 
 def test_pick_and_place_two_objects_within_2_cm(tmp_path) -> None:
