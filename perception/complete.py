@@ -56,15 +56,21 @@ class Completion:
     added: int
 
 
+def _oriented(points: ArrayLike, normals: ArrayLike) -> tuple[Array, Array]:
+    """The cloud as float arrays, checked: (N, 3) points and normals of the same shape."""
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1:] != (3,) or n.shape != p.shape:
+        raise ValueError("points and normals must be (N, 3) arrays of the same shape")
+    return p, n
+
+
 def complete_by_extrusion(points: ArrayLike, normals: ArrayLike, table_z: float,
                           options: CompletionOptions | None = None) -> Completion:
     """The oriented cloud with walls added straight down from the edges of its top whose
     side no point shows (module docstring). ``table_z``: the table top's height (m)."""
     opt = options or CompletionOptions()
-    p = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1:] != (3,) or n.shape != p.shape:
-        raise ValueError("points and normals must be (N, 3) arrays of the same shape")
+    p, n = _oriented(points, normals)
     none = Completion(p, n, 0)
     top = (n[:, 2] > opt.top_cos) & (p[:, 2] > table_z + opt.min_height)
     if top.sum() < opt.min_top:
@@ -148,10 +154,7 @@ def complete_by_revolution(points: ArrayLike, normals: ArrayLike, table_z: float
     project (a body of revolution) made only where the data look like one. Columns of
     `bin` rad with no seen point get a wall from the table to the sides' height."""
     opt = options or RevolutionOptions()
-    p = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1:] != (3,) or n.shape != p.shape:
-        raise ValueError("points and normals must be (N, 3) arrays of the same shape")
+    p, n = _oriented(points, normals)
     none = Completion(p, n, 0)
     side = (np.abs(n[:, 2]) < opt.side_cos) & (p[:, 2] > table_z + opt.foot)
     if side.sum() < opt.min_side:
